@@ -1,0 +1,29 @@
+# Unit tests: every tests/check_<module>.c is a Check program; run-check fails
+# a run that executed no test (Check reports "100%: Checks: 0" and exits 0).
+file(GLOB check_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/check_*.c)
+foreach(src ${check_srcs})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  target_link_libraries(${name} PRIVATE ${TRACKCAL_ALL_LIBS} PkgConfig::CHECK)
+  target_compile_definitions(${name} PRIVATE
+    TRACKCAL_SOURCE_DIR="${PROJECT_SOURCE_DIR}" TRACKCAL_BIN_DIR="${PROJECT_BINARY_DIR}/bin")
+  add_test(NAME ${name} COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/run-check $<TARGET_FILE:${name}>)
+endforeach()
+
+# End-to-end tests: every tests/e2e/test_*.sh runs the real binaries.
+file(GLOB e2e_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/e2e/test_*.sh)
+foreach(src ${e2e_srcs})
+  get_filename_component(name ${src} NAME_WE)
+  add_test(NAME e2e_${name} COMMAND bash ${src})
+  set_tests_properties(e2e_${name} PROPERTIES
+    ENVIRONMENT "TCAL_BIN=${PROJECT_BINARY_DIR}/bin;TCAL_SRC=${PROJECT_SOURCE_DIR}" TIMEOUT 300)
+endforeach()
+
+# Python tests (independent numpy/scipy oracles, protocol clients): tests/py/test_*.py.
+file(GLOB py_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/py/test_*.py)
+foreach(src ${py_srcs})
+  get_filename_component(name ${src} NAME_WE)
+  add_test(NAME py_${name} COMMAND python3 -m pytest -q -p no:cacheprovider ${src})
+  set_tests_properties(py_${name} PROPERTIES
+    ENVIRONMENT "TCAL_BIN=${PROJECT_BINARY_DIR}/bin;TCAL_SRC=${PROJECT_SOURCE_DIR};PYTHONDONTWRITEBYTECODE=1" TIMEOUT 300)
+endforeach()
