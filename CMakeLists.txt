@@ -73,5 +73,13 @@ if(daemon_srcs)
   target_link_libraries(trackcald PRIVATE ${TRACKCAL_ALL_LIBS})
 endif()
 
+# Benchmark programs: every bench/NAME.c is the executable NAME (figures in the README).
+file(GLOB bench_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/bench/*.c)
+foreach(src ${bench_srcs})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  target_link_libraries(${name} PRIVATE ${TRACKCAL_ALL_LIBS})
+endforeach()
+
 enable_testing()
 add_subdirectory(tests)

@@ -1,3 +1,19 @@
+# Test-only helper programs (oracle bridges for the Python tests): tests/helpers/NAME.c.
+file(GLOB helper_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/helpers/*.c)
+foreach(src ${helper_srcs})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  target_link_libraries(${name} PRIVATE ${TRACKCAL_ALL_LIBS})
+endforeach()
+
+# Test-only LD_PRELOAD shims: tests/shim/NAME.c becomes build/lib/libNAME.so.
+file(GLOB shim_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/shim/*.c)
+foreach(src ${shim_srcs})
+  get_filename_component(name ${src} NAME_WE)
+  add_library(${name} SHARED ${src})
+  target_link_libraries(${name} PRIVATE dl)
+endforeach()
+
 # Unit tests: every tests/check_<module>.c is a Check program; run-check fails
 # a run that executed no test (Check reports "100%: Checks: 0" and exits 0).
 file(GLOB check_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/check_*.c)
