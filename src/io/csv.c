@@ -1,0 +1,358 @@
+/* csv — parse the engine's CSV dialect from a buffer. */
+#include "io/csv.h"
+
+#include <errno.h>
+#include <limits.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define CSV_MAX_COLS 256
+
+static void seterr(char *err, size_t errlen, const char *name, int line, const char *fmt, ...)
+{
+    if (!err || errlen == 0)
+        return;
+    int n = snprintf(err, errlen, "%s:%d: ", name, line);
+    if (n < 0 || (size_t)n >= errlen)
+        return;
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(err + n, errlen - (size_t)n, fmt, ap);
+    va_end(ap);
+}
+
+static char *trimmed_dup(const char *s, size_t n)
+{
+    while (n > 0 && (*s == ' ' || *s == '\t')) {
+        s++;
+        n--;
+    }
+    while (n > 0 && (s[n - 1] == ' ' || s[n - 1] == '\t'))
+        n--;
+    char *r = malloc(n + 1);
+    if (r) {
+        memcpy(r, s, n);
+        r[n] = 0;
+    }
+    return r;
+}
+
+/* Split one line (no newline) into fields. Returns field count, -1 on a quote error,
+ * -2 on too many fields, -3 out of memory. */
+static int split_fields(const char *s, size_t n, char **out, int max)
+{
+    int nf = 0;
+    size_t i = 0;
+    for (;;) {
+        if (nf >= max)
+            return -2;
+        while (i < n && (s[i] == ' ' || s[i] == '\t'))
+            i++;
+        if (i < n && s[i] == '"') {
+            /* quoted field */
+            char *buf = malloc(n - i + 1);
+            if (!buf)
+                return -3;
+            size_t k = 0;
+            i++;
+            for (;;) {
+                if (i >= n) {
+                    free(buf);
+                    return -1;
+                }
+                if (s[i] == '"') {
+                    if (i + 1 < n && s[i + 1] == '"') {
+                        buf[k++] = '"';
+                        i += 2;
+                        continue;
+                    }
+                    i++;
+                    break;
+                }
+                buf[k++] = s[i++];
+            }
+            buf[k] = 0;
+            while (i < n && (s[i] == ' ' || s[i] == '\t'))
+                i++;
+            if (i < n && s[i] != ',') {
+                free(buf);
+                return -1;
+            }
+            out[nf++] = buf;
+        } else {
+            size_t start = i;
+            while (i < n && s[i] != ',')
+                i++;
+            char *f = trimmed_dup(s + start, i - start);
+            if (!f)
+                return -3;
+            out[nf++] = f;
+        }
+        if (i >= n)
+            break;
+        i++; /* skip ',' */
+    }
+    return nf;
+}
+
+static void free_fields(char **f, int n)
+{
+    for (int i = 0; i < n; i++)
+        free(f[i]);
+}
+
+int tc_csv_parse(const char *text, size_t len, const char *name, tc_csv *csv, char *err,
+                 size_t errlen)
+{
+    memset(csv, 0, sizeof *csv);
+    char *fields[CSV_MAX_COLS];
+    int rows_cap = 0;
+    size_t pos = 0;
+    int line = 0;
+    int have_header = 0;
+    if (!name)
+        name = "<input>";
+    while (pos < len) {
+        size_t start = pos;
+        while (pos < len && text[pos] != '\n')
+            pos++;
+        size_t end = pos;
+        if (pos < len)
+            pos++;
+        line++;
+        if (end > start && text[end - 1] == '\r')
+            end--;
+        if (memchr(text + start, 0, end - start)) {
+            seterr(err, errlen, name, line, "NUL byte in text");
+            goto fail;
+        }
+        size_t k = start;
+        while (k < end && (text[k] == ' ' || text[k] == '\t'))
+            k++;
+        if (k == end)
+            continue; /* blank */
+        if (text[k] == '#') {
+            if (have_header)
+                continue;
+            /* metadata: "# key: value" */
+            const char *c = memchr(text + k, ':', end - k);
+            if (!c)
+                continue;
+            char *key = trimmed_dup(text + k + 1, (size_t)(c - (text + k + 1)));
+            char *val = trimmed_dup(c + 1, (size_t)(text + end - (c + 1)));
+            tc_csv_meta *nm = realloc(csv->meta, (size_t)(csv->nmeta + 1) * sizeof *nm);
+            if (!key || !val || !nm) {
+                free(key);
+                free(val);
+                if (nm)
+                    csv->meta = nm;
+                seterr(err, errlen, name, line, "out of memory");
+                goto fail;
+            }
+            csv->meta = nm;
+            nm[csv->nmeta].key = key;
+            nm[csv->nmeta].value = val;
+            nm[csv->nmeta].line = line;
+            csv->nmeta++;
+            continue;
+        }
+        int nf = split_fields(text + start, end - start, fields, CSV_MAX_COLS);
+        if (nf == -1) {
+            seterr(err, errlen, name, line, "unterminated or misplaced quote");
+            goto fail;
+        } else if (nf == -2) {
+            seterr(err, errlen, name, line, "more than %d fields", CSV_MAX_COLS);
+            goto fail;
+        } else if (nf < 0) {
+            seterr(err, errlen, name, line, "out of memory");
+            goto fail;
+        }
+        if (!have_header) {
+            csv->cols = calloc((size_t)nf, sizeof(char *));
+            if (!csv->cols) {
+                free_fields(fields, nf);
+                seterr(err, errlen, name, line, "out of memory");
+                goto fail;
+            }
+            csv->ncols = nf;
+            csv->header_line = line;
+            for (int i = 0; i < nf; i++) {
+                csv->cols[i] = fields[i];
+                if (fields[i][0] == 0) {
+                    seterr(err, errlen, name, line, "empty column name in header (column %d)", i + 1);
+                    goto fail;
+                }
+                for (int j = 0; j < i; j++)
+                    if (strcmp(csv->cols[j], fields[i]) == 0) {
+                        seterr(err, errlen, name, line, "duplicate column '%s' in header", fields[i]);
+                        goto fail;
+                    }
+            }
+            have_header = 1;
+            continue;
+        }
+        if (nf != csv->ncols) {
+            free_fields(fields, nf);
+            seterr(err, errlen, name, line, "expected %d fields as in the header (line %d), got %d",
+                   csv->ncols, csv->header_line, nf);
+            goto fail;
+        }
+        if (csv->nrows == rows_cap) {
+            if (rows_cap > INT_MAX / 2) {
+                free_fields(fields, nf);
+                seterr(err, errlen, name, line, "too many rows");
+                goto fail;
+            }
+            int ncap = rows_cap ? rows_cap * 2 : 64;
+            char ***nc = realloc(csv->cell, (size_t)ncap * sizeof *nc);
+            if (nc)
+                csv->cell = nc;
+            int *nl = realloc(csv->row_line, (size_t)ncap * sizeof *nl);
+            if (nl)
+                csv->row_line = nl;
+            if (!nc || !nl) {
+                free_fields(fields, nf);
+                seterr(err, errlen, name, line, "out of memory");
+                goto fail;
+            }
+            rows_cap = ncap;
+        }
+        char **row = malloc((size_t)nf * sizeof *row);
+        if (!row) {
+            free_fields(fields, nf);
+            seterr(err, errlen, name, line, "out of memory");
+            goto fail;
+        }
+        memcpy(row, fields, (size_t)nf * sizeof *row);
+        csv->cell[csv->nrows] = row;
+        csv->row_line[csv->nrows] = line;
+        csv->nrows++;
+    }
+    if (!have_header) {
+        seterr(err, errlen, name, line > 0 ? line : 1, "no header line (expected column names)");
+        goto fail;
+    }
+    return 0;
+fail:
+    tc_csv_fini(csv);
+    return -1;
+}
+
+void tc_csv_fini(tc_csv *csv)
+{
+    for (int r = 0; r < csv->nrows; r++) {
+        free_fields(csv->cell[r], csv->ncols);
+        free(csv->cell[r]);
+    }
+    free(csv->cell);
+    free(csv->row_line);
+    if (csv->cols)
+        free_fields(csv->cols, csv->ncols);
+    free(csv->cols);
+    for (int i = 0; i < csv->nmeta; i++) {
+        free(csv->meta[i].key);
+        free(csv->meta[i].value);
+    }
+    free(csv->meta);
+    memset(csv, 0, sizeof *csv);
+}
+
+int tc_csv_col(const tc_csv *csv, const char *name)
+{
+    for (int i = 0; i < csv->ncols; i++)
+        if (strcmp(csv->cols[i], name) == 0)
+            return i;
+    return -1;
+}
+
+const char *tc_csv_meta_get(const tc_csv *csv, const char *key)
+{
+    for (int i = csv->nmeta - 1; i >= 0; i--)
+        if (strcmp(csv->meta[i].key, key) == 0)
+            return csv->meta[i].value;
+    return NULL;
+}
+
+int tc_parse_double(const char *s, double *out)
+{
+    if (!s || !*s)
+        return -1;
+    char *end;
+    errno = 0;
+    double v = strtod(s, &end);
+    if (end == s || *end != 0 || !isfinite(v))
+        return -1;
+    *out = v;
+    return 0;
+}
+
+int tc_parse_int(const char *s, long lo, long hi, long *out)
+{
+    if (!s || !*s)
+        return -1;
+    char *end;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (end == s || *end != 0 || errno == ERANGE || v < lo || v > hi)
+        return -1;
+    *out = v;
+    return 0;
+}
+
+int tc_read_file(const char *path, char **out_buf, size_t *out_len, size_t max_len, char *err,
+                 size_t errlen)
+{
+    FILE *f = strcmp(path, "-") == 0 ? stdin : fopen(path, "rb");
+    if (!f) {
+        snprintf(err, errlen, "%s: %s", path, strerror(errno));
+        return -1;
+    }
+    size_t cap = 65536, len = 0;
+    char *buf = malloc(cap + 1);
+    if (!buf)
+        goto nomem;
+    for (;;) {
+        if (len == cap) {
+            if (cap >= max_len) {
+                snprintf(err, errlen, "%s: file larger than %zu bytes", path, max_len);
+                free(buf);
+                if (f != stdin)
+                    fclose(f);
+                return -1;
+            }
+            cap *= 2;
+            char *nb = realloc(buf, cap + 1);
+            if (!nb) {
+                free(buf);
+                goto nomem;
+            }
+            buf = nb;
+        }
+        size_t n = fread(buf + len, 1, cap - len, f);
+        len += n;
+        if (n == 0) {
+            if (ferror(f)) {
+                snprintf(err, errlen, "%s: read error: %s", path, strerror(errno));
+                free(buf);
+                if (f != stdin)
+                    fclose(f);
+                return -1;
+            }
+            break;
+        }
+    }
+    if (f != stdin)
+        fclose(f);
+    buf[len] = 0;
+    *out_buf = buf;
+    *out_len = len;
+    return 0;
+nomem:
+    if (f != stdin)
+        fclose(f);
+    snprintf(err, errlen, "%s: out of memory", path);
+    return -1;
+}

@@ -1,0 +1,48 @@
+/* csv — the engine's CSV dialect, parsed from a buffer (pure, bounds-checked).
+ *
+ * `#` lines before the header carry metadata as `# key: value`; other `#` lines and blank
+ * lines are skipped anywhere. The first other line is the header naming the columns; column
+ * order is free and extra columns are kept. Fields are separated by ',' and may be
+ * double-quoted ("" inside quotes is a quote). CR LF line ends are accepted. */
+#ifndef TC_CSV_H
+#define TC_CSV_H
+
+#include <stddef.h>
+
+typedef struct {
+    char *key;
+    char *value;
+    int line;
+} tc_csv_meta;
+
+typedef struct {
+    int ncols;
+    char **cols;       /* header names (trimmed) */
+    int header_line;
+    int nrows;
+    int *row_line;     /* 1-based source line of each row */
+    char ***cell;      /* cell[row][col], trimmed, unquoted */
+    int nmeta;
+    tc_csv_meta *meta;
+} tc_csv;
+
+/* Parse len bytes. name is the file name used in messages. Returns 0, or -1 with
+ * "name:line: what was expected" in err. */
+int tc_csv_parse(const char *text, size_t len, const char *name, tc_csv *out_csv, char *err,
+                 size_t errlen);
+void tc_csv_fini(tc_csv *csv);
+
+/* Column index of a header name, or -1. */
+int tc_csv_col(const tc_csv *csv, const char *name);
+/* Metadata value for a key, or NULL. */
+const char *tc_csv_meta_get(const tc_csv *csv, const char *key);
+/* Strict number parse of a whole field: finite double. Returns 0 or -1. */
+int tc_parse_double(const char *s, double *out);
+/* Strict integer parse of a whole field. Returns 0 or -1. */
+int tc_parse_int(const char *s, long lo, long hi, long *out);
+
+/* Read a whole file into a NUL-terminated malloc'd buffer. Returns 0 or -1 with err. */
+int tc_read_file(const char *path, char **out_buf, size_t *out_len, size_t max_len, char *err,
+                 size_t errlen);
+
+#endif
