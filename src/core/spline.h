@@ -12,6 +12,9 @@
  * out_c[4*i + d] is the coefficient of t^d on interval i (t = x - i in [0,1]), i < n-1.
  * work: at least 4*n doubles. Returns TC_OK or TC_ERR_ARG (n < 2). */
 int tc_spline1d(int n, const double *y, int stride, int end, double *out_c, double *work);
+/* Value (and first derivative, if out_d1) at x of the spline with coefficients c from
+ * tc_spline1d; the interval is clamped to [0, n-2], the edge polynomials extrapolate. */
+double tc_spline1d_eval(int n, const double *c, double x, double *out_d1);
 
 /* Tricubic tensor-product spline with ncomp output components. */
 typedef struct {
@@ -22,7 +25,8 @@ typedef struct {
                         coef[(c*ncomp + comp)*64 + a + 4*b + 16*g] multiplies tu^a tv^b tw^g */
 } tc_tricubic;
 
-/* values[v*ncomp + comp] at grid point v = i + l*(j + m*k). Allocates. */
+/* values[v*ncomp + comp] at grid point v = i + l*(j + m*k). Allocates; returns TC_OK,
+ * TC_ERR_ARG (dims < 2 or > 4096, ncomp outside 1..16, bad end) or TC_ERR_NOMEM. */
 int tc_tricubic_build(const int dim[3], int ncomp, const double *values, int end,
                       tc_tricubic *out_spline);
 void tc_tricubic_fini(tc_tricubic *spline);
@@ -36,8 +40,11 @@ void tc_tricubic_eval(const tc_tricubic *spline, const double uvw[3], double *ou
 void tc_trilinear_eval(const int dim[3], int ncomp, const double *values, const double uvw[3],
                        double *out);
 
-/* Count cells whose Jacobian determinant changes sign (sampled at the 27 points of a
- * 3x3x3 lattice per cell); writes up to max (i,j,k). spline must have ncomp == 3. */
+/* Count folded cells: the Jacobian determinant, sampled at the 27 points of a 3x3x3
+ * lattice per cell (faces included, from the cell's own polynomial), is somewhere zero or
+ * of the opposite sign to the grid's overall orientation (sign of the sum over all samples).
+ * That covers a sign change inside a cell and a cell turned inside out. Writes up to max
+ * (i,j,k) to out_cells (may be NULL); returns the count, or TC_ERR_ARG unless ncomp == 3. */
 int tc_tricubic_folded_cells(const tc_tricubic *spline, int (*out_cells)[3], int max);
 
 #endif
