@@ -1,0 +1,579 @@
+/*
+ * flock.c — Flock of Birds record codec, lexer and start-up state machine.
+ */
+#include "devices/flock.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "core/tcmath.h"
+
+#define NS_PER_MS INT64_C(1000000)
+#define NS_PER_S INT64_C(1000000000)
+
+/* Consecutive jump rejections after which we believe the sensor really moved
+ * (otherwise one real fast motion would blank the sensor forever). */
+#define JUMP_ACCEPT_AFTER 3
+
+void tcd_flock_cfg_default(tcd_flock_cfg *out_cfg)
+{
+    memset(out_cfg, 0, sizeof(*out_cfg));
+    out_cfg->nbirds = 1;
+    out_cfg->range_in = 36.0;
+    out_cfg->hemisphere = TCD_HEM_FORWARD;
+    out_cfg->quat_tol = 0.05;
+}
+
+static void set_err(char *err, size_t errlen, const char *msg)
+{
+    if (err && errlen)
+        snprintf(err, errlen, "%s", msg);
+}
+
+int tcd_flock_cfg_check(const tcd_flock_cfg *cfg, char *err, size_t errlen)
+{
+    if (!cfg) {
+        set_err(err, errlen, "no configuration");
+        return TC_ERR_ARG;
+    }
+    int max_birds = cfg->erc ? TCD_FLOCK_MAX_ADDR - 1 : TCD_FLOCK_MAX_ADDR;
+    if (cfg->nbirds < 1 || cfg->nbirds > max_birds) {
+        set_err(err, errlen, cfg->erc ? "number of birds must be 1..13 with an extended-range controller"
+                                      : "number of birds must be 1..14");
+        return TC_ERR_ARG;
+    }
+    if (cfg->range_in != 36.0 && cfg->range_in != 72.0 && cfg->range_in != 144.0) {
+        set_err(err, errlen, "position range must be 36, 72 or 144 inches");
+        return TC_ERR_ARG;
+    }
+    if ((cfg->nbirds > 1 || cfg->erc) && !cfg->group) {
+        set_err(err, errlen, "several FBB units need group mode (address byte in every record)");
+        return TC_ERR_ARG;
+    }
+    if (cfg->hemisphere < TCD_HEM_FORWARD || cfg->hemisphere > TCD_HEM_UPPER) {
+        set_err(err, errlen, "unknown hemisphere");
+        return TC_ERR_ARG;
+    }
+    if (!(cfg->quat_tol > 0.0 && cfg->quat_tol < 1.0)) {
+        set_err(err, errlen, "quaternion tolerance must be in (0, 1)");
+        return TC_ERR_ARG;
+    }
+    if (!(cfg->jump_in >= 0.0) || !isfinite(cfg->jump_in)) {
+        set_err(err, errlen, "jump limit must be >= 0");
+        return TC_ERR_ARG;
+    }
+    return TC_OK;
+}
+
+int tcd_flock_first_addr(const tcd_flock_cfg *cfg) { return cfg->erc ? 2 : 1; }
+
+size_t tcd_flock_record_len(const tcd_flock_cfg *cfg)
+{
+    return cfg->group ? TCD_FLOCK_GROUP_RECORD_LEN : TCD_FLOCK_RECORD_LEN;
+}
+
+/* ---- word codec ---- */
+
+void tcd_flock_word_encode(int16_t w, uint8_t out[2])
+{
+    uint16_t u = (uint16_t)w;
+    out[0] = (uint8_t)((u >> 2) & 0x7F);
+    out[1] = (uint8_t)((u >> 9) & 0x7F);
+}
+
+int16_t tcd_flock_word_decode(const uint8_t in[2])
+{
+    uint16_t u = (uint16_t)(((unsigned)(in[1] & 0x7F) << 9) | ((unsigned)(in[0] & 0x7F) << 2));
+    return (int16_t)u;
+}
+
+/* Nearest representable word for v in [-1, 1) full scale: the low two bits are
+ * not transmitted, so round to a multiple of 4 and saturate. */
+static int16_t to_word(double v)
+{
+    double s = v * 8192.0;
+    long k = lround(s);
+    if (k > 8191)
+        k = 8191;
+    if (k < -8192)
+        k = -8192;
+    return (int16_t)(k * 4);
+}
+
+size_t tcd_flock_encode(const tcd_flock_cfg *cfg, int address, const tc_pose *pose,
+                        uint8_t out[15])
+{
+    if (!pose || !out || tcd_flock_cfg_check(cfg, NULL, 0) != TC_OK)
+        return 0;
+    int first = tcd_flock_first_addr(cfg);
+    if (cfg->group && (address < first || address >= first + cfg->nbirds))
+        return 0;
+    if (!tc_v3_finite(pose->p) || !tc_q_finite(pose->q) || tc_q_norm(pose->q) < 1e-9)
+        return 0;
+
+    /* device quaternion = conjugate of sensor->base */
+    tc_quat q = tc_q_conj(tc_q_normalize(pose->q));
+    int16_t w[7] = {
+        to_word(pose->p.x / cfg->range_in), to_word(pose->p.y / cfg->range_in),
+        to_word(pose->p.z / cfg->range_in), to_word(q.w), to_word(q.x), to_word(q.y), to_word(q.z),
+    };
+    for (int k = 0; k < 7; k++)
+        tcd_flock_word_encode(w[k], out + 2 * k);
+    out[0] |= 0x80;
+    if (!cfg->group)
+        return TCD_FLOCK_RECORD_LEN;
+    out[14] = (uint8_t)address;
+    return TCD_FLOCK_GROUP_RECORD_LEN;
+}
+
+/* ---- lexer ---- */
+
+int tcd_flock_lexer_init(tcd_flock_lexer *lx, const tcd_flock_cfg *cfg)
+{
+    if (!lx || tcd_flock_cfg_check(cfg, NULL, 0) != TC_OK)
+        return TC_ERR_ARG;
+    memset(lx, 0, sizeof(*lx));
+    lx->cfg = *cfg;
+    lx->reclen = tcd_flock_record_len(cfg);
+    lx->in_sync = 1;
+    return TC_OK;
+}
+
+void tcd_flock_lexer_reset(tcd_flock_lexer *lx)
+{
+    lx->stats.bytes_dropped += lx->n;
+    lx->n = 0;
+    lx->in_sync = 1;
+    memset(lx->have_last, 0, sizeof(lx->have_last));
+    memset(lx->jump_rejects, 0, sizeof(lx->jump_rejects));
+}
+
+size_t tcd_flock_pending(const tcd_flock_lexer *lx) { return lx->n; }
+
+const char *tcd_flock_bad_name(int reason)
+{
+    switch (reason) {
+    case TCD_FLOCK_BAD_PHASE: return "phasing bit out of place";
+    case TCD_FLOCK_BAD_ADDR: return "FBB address out of range";
+    case TCD_FLOCK_BAD_QUAT: return "quaternion not unit";
+    case TCD_FLOCK_BAD_JUMP: return "implausible jump";
+    default: return "unknown";
+    }
+}
+
+static void drop(tcd_flock_lexer *lx, size_t nbytes)
+{
+    lx->stats.bytes_dropped += nbytes;
+    if (lx->in_sync) {
+        lx->stats.resyncs++;
+        lx->in_sync = 0;
+    }
+}
+
+static void reject(tcd_flock_lexer *lx, int reason)
+{
+    lx->stats.records_bad[reason]++;
+    drop(lx, lx->n);
+    lx->n = 0;
+}
+
+/* A complete candidate in lx->buf whose bit-7 pattern is already right.
+ * Returns 1 and fills *rec when it is a plausible record. */
+static int decode_candidate(tcd_flock_lexer *lx, tcd_record *rec)
+{
+    const tcd_flock_cfg *cfg = &lx->cfg;
+    int sensor = 0;
+    if (cfg->group) {
+        int first = tcd_flock_first_addr(cfg);
+        int addr = lx->buf[14];
+        if (addr < first || addr >= first + cfg->nbirds) {
+            reject(lx, TCD_FLOCK_BAD_ADDR);
+            return 0;
+        }
+        sensor = addr - first;
+    }
+
+    double v[7];
+    for (int k = 0; k < 7; k++)
+        v[k] = tcd_flock_word_decode(lx->buf + 2 * k) / 32768.0;
+    tc_quat q = tc_q(v[3], v[4], v[5], v[6]);
+    double norm = tc_q_norm(q);
+    if (!(fabs(norm - 1.0) < cfg->quat_tol)) {
+        reject(lx, TCD_FLOCK_BAD_QUAT);
+        return 0;
+    }
+    /* Positions cannot leave [-range, range): the word is a fraction of full scale. */
+    tc_vec3 p = tc_v3(v[0] * cfg->range_in, v[1] * cfg->range_in, v[2] * cfg->range_in);
+
+    if (cfg->jump_in > 0.0) {
+        if (lx->have_last[sensor] && tc_v3_norm(tc_v3_sub(p, lx->last[sensor])) > cfg->jump_in &&
+            lx->jump_rejects[sensor] + 1 < JUMP_ACCEPT_AFTER) {
+            lx->jump_rejects[sensor]++;
+            reject(lx, TCD_FLOCK_BAD_JUMP);
+            return 0;
+        }
+        lx->jump_rejects[sensor] = 0;
+        lx->last[sensor] = p;
+        lx->have_last[sensor] = 1;
+    }
+
+    rec->sensor = sensor;
+    rec->pose.p = p;
+    rec->pose.q = tc_q_conj(tc_q(q.w / norm, q.x / norm, q.y / norm, q.z / norm));
+    rec->flags = 0;
+    lx->stats.records_ok++;
+    lx->stats.bytes_record += lx->n;
+    lx->n = 0;
+    lx->in_sync = 1;
+    return 1;
+}
+
+size_t tcd_flock_feed(tcd_flock_lexer *lx, const uint8_t *buf, size_t len, tcd_record *out,
+                      size_t max_out, size_t *out_n)
+{
+    size_t nout = 0, i = 0;
+    if (!buf)
+        len = 0;
+    for (; i < len; i++) {
+        if (nout >= max_out && lx->n + 1 == lx->reclen)
+            break; /* this byte would complete a record with nowhere to put it */
+        uint8_t b = buf[i];
+        lx->stats.bytes_in++;
+        if (b & 0x80) {
+            if (lx->n > 0) {
+                /* A phasing byte inside a record: the record was cut short.
+                 * This byte is the best candidate for the next one. */
+                reject(lx, TCD_FLOCK_BAD_PHASE);
+            }
+            lx->buf[lx->n++] = b;
+        } else if (lx->n == 0) {
+            drop(lx, 1); /* hunting for a phasing byte */
+            continue;
+        } else {
+            lx->buf[lx->n++] = b;
+        }
+        if (lx->n == lx->reclen && decode_candidate(lx, &out[nout]))
+            nout++;
+    }
+    if (out_n)
+        *out_n = nout;
+    return i;
+}
+
+/* ---- status replies ---- */
+
+int tcd_flock_check_status(const tcd_flock_cfg *cfg, const uint8_t reply[14], char *err,
+                           size_t errlen)
+{
+    int units = cfg->nbirds + (cfg->erc ? 1 : 0);
+    char bad[TCD_ACTION_MSG_MAX];
+    size_t off = 0;
+    bad[0] = '\0';
+    for (int a = 1; a <= units && a <= TCD_FLOCK_MAX_ADDR; a++) {
+        uint8_t s = reply[a - 1];
+        if ((s & TCD_FBB_ACCESSIBLE) && (s & TCD_FBB_RUNNING))
+            continue;
+        int k = snprintf(bad + off, sizeof(bad) - off, "%s unit %d %s", off ? ";" : "", a,
+                         !(s & TCD_FBB_ACCESSIBLE) ? "not accessible" : "not running");
+        if (k > 0 && (size_t)k < sizeof(bad) - off)
+            off += (size_t)k;
+    }
+    if (off == 0)
+        return TC_OK;
+    if (err && errlen)
+        snprintf(err, errlen, "FBB status:%s", bad);
+    return TC_ERR_FORMAT;
+}
+
+double tcd_flock_rate_hz(const uint8_t crystal[2], const uint8_t count[2])
+{
+    double mhz = crystal[0] | (crystal[1] << 8);
+    double cnt = count[0] | (count[1] << 8);
+    if (mhz <= 0.0 || cnt <= 0.0)
+        return 0.0;
+    double hz = 1000.0 / ((4.0 * (cnt * (8.0 / mhz) / 1000.0)) + 0.3);
+    return isfinite(hz) ? hz : 0.0;
+}
+
+void tcd_flock_error_text(const uint8_t reply[2], char *out, size_t outlen)
+{
+    if (reply[0] == 0)
+        snprintf(out, outlen, "no error");
+    else if (reply[0] == 13)
+        snprintf(out, outlen, "error 13: no FBB command response from address %d", reply[1] & 0x0F);
+    else if (reply[0] <= 35)
+        snprintf(out, outlen, "error %d", reply[0]);
+    else
+        snprintf(out, outlen, "unknown error code %d", reply[0]);
+}
+
+/* ---- start-up ---- */
+
+enum {
+    S_RTS_ON = 0,
+    S_RTS_OFF,
+    S_POINT,
+    S_AUTOCONFIG,
+    S_GROUP,
+    S_BIRD,
+    S_STATUS,
+    S_STATUS_WAIT,
+    S_ERRCODE_WAIT,
+    S_CRYSTAL,
+    S_CRYSTAL_WAIT,
+    S_COUNT,
+    S_COUNT_WAIT,
+    S_STREAM,
+    S_DONE,
+    S_FAILED
+};
+
+void tcd_flock_timing_default(tcd_flock_timing *out_t)
+{
+    memset(out_t, 0, sizeof(*out_t));
+    out_t->rts_reset = 1;
+    out_t->rts_hold_ns = 1 * NS_PER_S;
+    out_t->rts_boot_ns = 2 * NS_PER_S;
+    out_t->after_point_ns = 5 * NS_PER_S;
+    out_t->autoconfig_ns = 10 * NS_PER_S;
+    out_t->cmd_gap_ns = 50 * NS_PER_MS;
+    out_t->reply_timeout_ns = 1 * NS_PER_S;
+    out_t->query_rate = 0;
+}
+
+void tcd_flock_timing_fast(tcd_flock_timing *out_t)
+{
+    tcd_flock_timing_default(out_t);
+    out_t->rts_hold_ns = 10 * NS_PER_MS;
+    out_t->rts_boot_ns = 10 * NS_PER_MS;
+    out_t->after_point_ns = 20 * NS_PER_MS;
+    out_t->autoconfig_ns = 50 * NS_PER_MS;
+    out_t->cmd_gap_ns = 2 * NS_PER_MS;
+    out_t->reply_timeout_ns = 500 * NS_PER_MS;
+}
+
+int tcd_flock_startup_init(tcd_flock_startup *sm, const tcd_flock_cfg *cfg,
+                           const tcd_flock_timing *t)
+{
+    if (!sm || !t || tcd_flock_cfg_check(cfg, NULL, 0) != TC_OK)
+        return TC_ERR_ARG;
+    memset(sm, 0, sizeof(*sm));
+    sm->cfg = *cfg;
+    sm->t = *t;
+    sm->state = t->rts_reset ? S_RTS_ON : S_POINT;
+    return TC_OK;
+}
+
+void tcd_flock_startup_no_rts(tcd_flock_startup *sm)
+{
+    sm->no_rts = 1;
+    if (sm->state == S_RTS_OFF || (sm->state == S_POINT && sm->t.rts_reset)) {
+        sm->state = S_POINT;
+        sm->deadline = 0; /* no reboot to wait for */
+    }
+}
+
+static int standalone(const tcd_flock_cfg *cfg) { return !cfg->group && !cfg->erc && cfg->nbirds == 1; }
+
+static void put(tcd_action *a, uint8_t b)
+{
+    if (a->tx_len < TCD_ACTION_TX_MAX)
+        a->tx[a->tx_len++] = b;
+}
+
+static void hemisphere_bytes(int hem, uint8_t out[2])
+{
+    static const uint8_t h[6][2] = {{0x00, 0x00}, {0x00, 0x01}, {0x06, 0x00},
+                                    {0x06, 0x01}, {0x0C, 0x00}, {0x0C, 0x01}};
+    out[0] = h[hem][0];
+    out[1] = h[hem][1];
+}
+
+static void next(tcd_flock_startup *sm, int state, int64_t deadline)
+{
+    sm->state = state;
+    sm->deadline = deadline;
+}
+
+static void expect_reply(tcd_flock_startup *sm, tcd_action *a, uint8_t param, size_t want,
+                         int wait_state, int64_t now)
+{
+    a->flush_input = 1;
+    put(a, 'O');
+    put(a, param);
+    sm->reply_n = 0;
+    sm->reply_want = want;
+    next(sm, wait_state, now + sm->t.reply_timeout_ns);
+}
+
+static int fail(tcd_flock_startup *sm, tcd_action *a, const char *msg)
+{
+    sm->state = S_FAILED;
+    a->failed = 1;
+    snprintf(a->msg, sizeof(a->msg), "flock start-up failed: %s", msg);
+    return TCD_STEP_FAILED;
+}
+
+/* Collect reply bytes; returns 1 when reply_want bytes are in. */
+static int collect(tcd_flock_startup *sm, const uint8_t *rx, size_t rxlen)
+{
+    for (size_t i = 0; rx && i < rxlen && sm->reply_n < sm->reply_want; i++)
+        sm->reply[sm->reply_n++] = rx[i];
+    return sm->reply_n >= sm->reply_want;
+}
+
+int tcd_flock_startup_step(tcd_flock_startup *sm, int64_t now_ns, const uint8_t *rx,
+                           size_t rxlen, tcd_action *out)
+{
+    if (!sm || !out)
+        return TCD_STEP_ERR_ARG;
+    memset(out, 0, sizeof(*out));
+    out->rts = TCD_RTS_KEEP;
+    if (!sm->started) {
+        sm->started = 1;
+        sm->deadline = now_ns;
+    }
+    if (sm->state == S_DONE) {
+        out->done = 1;
+        return TCD_STEP_DONE;
+    }
+    if (sm->state == S_FAILED) {
+        out->failed = 1;
+        snprintf(out->msg, sizeof(out->msg), "flock start-up failed earlier");
+        return TCD_STEP_FAILED;
+    }
+
+    int waiting_reply = sm->state == S_STATUS_WAIT || sm->state == S_ERRCODE_WAIT ||
+                        sm->state == S_CRYSTAL_WAIT || sm->state == S_COUNT_WAIT;
+    int complete = waiting_reply && collect(sm, rx, rxlen);
+    if (!complete && now_ns < sm->deadline) {
+        out->deadline_ns = sm->deadline;
+        return TCD_STEP_RUNNING;
+    }
+
+    const tcd_flock_cfg *cfg = &sm->cfg;
+    int first = tcd_flock_first_addr(cfg);
+    char err[TCD_ACTION_MSG_MAX];
+    switch (sm->state) {
+    case S_RTS_ON:
+        if (sm->no_rts) {
+            next(sm, S_POINT, now_ns);
+            break;
+        }
+        out->rts = TCD_RTS_ON;
+        snprintf(out->msg, sizeof(out->msg), "flock: reset (RTS)");
+        next(sm, S_RTS_OFF, now_ns + sm->t.rts_hold_ns);
+        break;
+    case S_RTS_OFF:
+        out->rts = TCD_RTS_OFF;
+        next(sm, S_POINT, now_ns + sm->t.rts_boot_ns);
+        break;
+    case S_POINT:
+        put(out, 'B');
+        snprintf(out->msg, sizeof(out->msg), "flock: point mode");
+        next(sm, standalone(cfg) ? S_BIRD : S_AUTOCONFIG, now_ns + sm->t.after_point_ns);
+        break;
+    case S_AUTOCONFIG:
+        put(out, 'P');
+        put(out, 50);
+        put(out, (uint8_t)(cfg->nbirds + (cfg->erc ? 1 : 0)));
+        snprintf(out->msg, sizeof(out->msg), "flock: auto-configure %d units",
+                 cfg->nbirds + (cfg->erc ? 1 : 0));
+        next(sm, S_GROUP, now_ns + sm->t.autoconfig_ns);
+        break;
+    case S_GROUP:
+        put(out, 'P');
+        put(out, 35);
+        put(out, 1);
+        sm->bird = 0;
+        next(sm, S_BIRD, now_ns + sm->t.cmd_gap_ns);
+        break;
+    case S_BIRD: {
+        uint8_t hem[2];
+        hemisphere_bytes(cfg->hemisphere, hem);
+        uint8_t prefix = (uint8_t)(0xF0 + first + sm->bird);
+        int pre = !standalone(cfg);
+        if (pre)
+            put(out, prefix);
+        put(out, ']');
+        if (pre)
+            put(out, prefix);
+        put(out, 'L');
+        put(out, hem[0]);
+        put(out, hem[1]);
+        sm->bird++;
+        next(sm, sm->bird >= cfg->nbirds ? S_STATUS : S_BIRD, now_ns + sm->t.cmd_gap_ns);
+        break;
+    }
+    case S_STATUS:
+        expect_reply(sm, out, 36, TCD_FLOCK_STATUS_LEN, S_STATUS_WAIT, now_ns);
+        snprintf(out->msg, sizeof(out->msg), "flock: examine FBB status");
+        break;
+    case S_STATUS_WAIT:
+        if (!complete) {
+            snprintf(err, sizeof(err), "status reply timed out (%zu of 14 bytes)", sm->reply_n);
+            return fail(sm, out, err);
+        }
+        if (tcd_flock_check_status(cfg, sm->reply, err, sizeof(err)) != TC_OK) {
+            /* Ask the expanded error code so the log says why. */
+            snprintf(sm->why, sizeof(sm->why), "%s", err);
+            snprintf(out->msg, sizeof(out->msg), "flock: %.150s", err);
+            expect_reply(sm, out, 16, 2, S_ERRCODE_WAIT, now_ns);
+            break;
+        }
+        next(sm, sm->t.query_rate ? S_CRYSTAL : S_STREAM, now_ns);
+        break;
+    case S_ERRCODE_WAIT: {
+        char code[64];
+        if (complete)
+            tcd_flock_error_text(sm->reply, code, sizeof(code));
+        else
+            snprintf(code, sizeof(code), "no reply");
+        snprintf(err, sizeof(err), "%.80s; expanded error: %.60s", sm->why, code);
+        return fail(sm, out, err);
+    }
+    case S_CRYSTAL:
+        expect_reply(sm, out, 2, 2, S_CRYSTAL_WAIT, now_ns);
+        break;
+    case S_CRYSTAL_WAIT:
+        if (!complete) {
+            snprintf(out->msg, sizeof(out->msg), "flock: no crystal speed reply, rate unknown");
+            next(sm, S_STREAM, now_ns);
+            break;
+        }
+        memcpy(sm->crystal, sm->reply, 2);
+        next(sm, S_COUNT, now_ns);
+        break;
+    case S_COUNT:
+        expect_reply(sm, out, 6, 2, S_COUNT_WAIT, now_ns);
+        break;
+    case S_COUNT_WAIT:
+        if (complete) {
+            sm->rate_hz = tcd_flock_rate_hz(sm->crystal, sm->reply);
+            snprintf(out->msg, sizeof(out->msg), "flock: measurement rate %.2f Hz", sm->rate_hz);
+        } else {
+            snprintf(out->msg, sizeof(out->msg), "flock: no rate count reply, rate unknown");
+        }
+        next(sm, S_STREAM, now_ns);
+        break;
+    case S_STREAM:
+        put(out, '@');
+        snprintf(out->msg, sizeof(out->msg), "flock: streaming %d bird%s", cfg->nbirds,
+                 cfg->nbirds == 1 ? "" : "s");
+        sm->state = S_DONE;
+        out->done = 1;
+        return TCD_STEP_DONE;
+    default:
+        return fail(sm, out, "internal state error");
+    }
+    out->deadline_ns = sm->deadline;
+    return TCD_STEP_RUNNING;
+}
+
+size_t tcd_flock_shutdown_bytes(uint8_t out[2])
+{
+    out[0] = 'B';
+    out[1] = 'G';
+    return 2;
+}
