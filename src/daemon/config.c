@@ -1,0 +1,658 @@
+/* config — defaults, INI-ish parser, device spec parser. Pure functions on text. */
+#include "daemon/config.h"
+
+#include "trackcal/calib.h"
+
+#include <ctype.h>
+#include <errno.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define LINE_MAX_LEN 1024
+
+void tcd_config_defaults(tcd_config *out_cfg)
+{
+    memset(out_cfg, 0, sizeof *out_cfg);
+    out_cfg->device.kind = TCD_DEV_SIM;
+    snprintf(out_cfg->device.path, sizeof out_cfg->device.path, "%s", "smooth");
+    out_cfg->device.sensors = 1;
+    out_cfg->device.rate = 60.0;
+    out_cfg->device.range = 36;
+    out_cfg->watchdog = 2.0;
+    out_cfg->reopen_min = 0.25;
+    out_cfg->reopen_max = 4.0;
+    out_cfg->level = 3;
+    out_cfg->solver = TC_SOLVER_NEWTON;
+    out_cfg->max_steps = 0;
+    out_cfg->publish_raw = 0;
+    snprintf(out_cfg->unix_path, sizeof out_cfg->unix_path, "%s", "/run/trackcald/trackcald.sock");
+    out_cfg->unix_mode = 0660;
+    out_cfg->unix_max_clients = 32;
+    out_cfg->client_buffer = 256 * 1024;
+    out_cfg->client_timeout = 5.0;
+    snprintf(out_cfg->udp_host, sizeof out_cfg->udp_host, "%s", "127.0.0.1");
+    out_cfg->udp_port = 3884; /* TCW_DEFAULT_PORT */
+    out_cfg->udp_max_subscribers = 16;
+    out_cfg->udp_lease = 10.0;
+    out_cfg->udp_control = 1;
+    out_cfg->multicast_port = 3885;
+    out_cfg->multicast_ttl = 1;
+    out_cfg->log_level = TCD_LOG_INFO;
+    out_cfg->status_interval = 1.0;
+}
+
+/* ---- small value parsers ---------------------------------------------------------- */
+
+static int parse_long(const char *s, int base, long *out)
+{
+    char *end;
+    errno = 0;
+    long v = strtol(s, &end, base);
+    if (errno || end == s || *end != '\0')
+        return -1;
+    *out = v;
+    return 0;
+}
+
+static int parse_double(const char *s, double *out)
+{
+    char *end;
+    errno = 0;
+    double v = strtod(s, &end);
+    if (errno || end == s || *end != '\0' || !isfinite(v))
+        return -1;
+    *out = v;
+    return 0;
+}
+
+static int parse_bool(const char *s, int *out)
+{
+    static const char *const yes[] = {"yes", "true", "on", "1"};
+    static const char *const no[] = {"no", "false", "off", "0"};
+    for (size_t i = 0; i < 4; i++) {
+        if (strcmp(s, yes[i]) == 0) { *out = 1; return 0; }
+        if (strcmp(s, no[i]) == 0) { *out = 0; return 0; }
+    }
+    return -1;
+}
+
+int tcd_parse_log_level(const char *s)
+{
+    static const struct { const char *name; int level; } names[] = {
+        {"error", TCD_LOG_ERR}, {"err", TCD_LOG_ERR}, {"warning", TCD_LOG_WARNING},
+        {"warn", TCD_LOG_WARNING}, {"notice", TCD_LOG_NOTICE}, {"info", TCD_LOG_INFO},
+        {"debug", TCD_LOG_DEBUG}};
+    for (size_t i = 0; i < sizeof names / sizeof names[0]; i++)
+        if (strcmp(s, names[i].name) == 0)
+            return names[i].level;
+    return -1;
+}
+
+int tcd_parse_solver(const char *s)
+{
+    if (strcmp(s, "newton") == 0)
+        return TC_SOLVER_NEWTON;
+    if (strcmp(s, "simplex") == 0)
+        return TC_SOLVER_SIMPLEX;
+    return -1;
+}
+
+static int parse_ipv4(const char *s, uint32_t *out)
+{
+    unsigned v[4];
+    char tail;
+    if (sscanf(s, "%3u.%3u.%3u.%3u%c", &v[0], &v[1], &v[2], &v[3], &tail) != 4)
+        return -1;
+    for (int i = 0; i < 4; i++)
+        if (v[i] > 255)
+            return -1;
+    /* sscanf accepts leading signs and spaces; insist on digits and dots only. */
+    for (const char *p = s; *p; p++)
+        if (!isdigit((unsigned char)*p) && *p != '.')
+            return -1;
+    *out = (uint32_t)v[0] << 24 | (uint32_t)v[1] << 16 | (uint32_t)v[2] << 8 | v[3];
+    return 0;
+}
+
+int tcd_parse_cidr(const char *s, tcd_cidr *out_cidr)
+{
+    char buf[32];
+    size_t n = strlen(s);
+    if (n == 0 || n >= sizeof buf)
+        return -1;
+    memcpy(buf, s, n + 1);
+    long len = 32;
+    char *slash = strchr(buf, '/');
+    if (slash) {
+        *slash = '\0';
+        if (parse_long(slash + 1, 10, &len) < 0 || len < 0 || len > 32 || !isdigit((unsigned char)slash[1]))
+            return -1;
+    }
+    uint32_t addr;
+    if (parse_ipv4(buf, &addr) < 0)
+        return -1;
+    uint32_t mask = len == 0 ? 0 : 0xFFFFFFFFu << (32 - len);
+    out_cidr->addr = addr & mask;
+    out_cidr->mask = mask;
+    return 0;
+}
+
+int tcd_cidr_match(const tcd_cidr *list, int n, uint32_t addr)
+{
+    for (int i = 0; i < n; i++)
+        if ((addr & list[i].mask) == list[i].addr)
+            return 1;
+    return 0;
+}
+
+int tcd_parse_hostport(const char *s, char *host, size_t hostlen, int *out_port, char *err,
+                       size_t errlen)
+{
+    if (strcmp(s, "none") == 0 || strcmp(s, "off") == 0) {
+        host[0] = '\0';
+        *out_port = 0;
+        return 0;
+    }
+    const char *colon = strrchr(s, ':');
+    if (!colon || colon == s) {
+        snprintf(err, errlen, "expected HOST:PORT (IPv4 address or localhost) or none, got '%s'", s);
+        return -1;
+    }
+    size_t hl = (size_t)(colon - s);
+    char h[64];
+    if (hl >= sizeof h || hl >= hostlen) {
+        snprintf(err, errlen, "host name too long in '%s'", s);
+        return -1;
+    }
+    memcpy(h, s, hl);
+    h[hl] = '\0';
+    uint32_t a;
+    if (strcmp(h, "localhost") == 0)
+        snprintf(h, sizeof h, "%s", "127.0.0.1");
+    else if (parse_ipv4(h, &a) < 0) {
+        snprintf(err, errlen, "expected an IPv4 address or localhost before ':', got '%s'", h);
+        return -1;
+    }
+    long port;
+    if (parse_long(colon + 1, 10, &port) < 0 || port < 1 || port > 65535) {
+        snprintf(err, errlen, "expected a port 1..65535 after ':', got '%s'", colon + 1);
+        return -1;
+    }
+    snprintf(host, hostlen, "%s", h);
+    *out_port = (int)port;
+    return 0;
+}
+
+/* ---- device spec ------------------------------------------------------------------ */
+
+static int spec_option(tcd_device_spec *dev, const char *opt, char *err, size_t errlen)
+{
+    const char *eq = strchr(opt, '=');
+    char key[32];
+    size_t kl = eq ? (size_t)(eq - opt) : strlen(opt);
+    const char *val = eq ? eq + 1 : NULL;
+    if (kl == 0 || kl >= sizeof key) {
+        snprintf(err, errlen, "bad device option '%s'", opt);
+        return -1;
+    }
+    memcpy(key, opt, kl);
+    key[kl] = '\0';
+    long v;
+    double d;
+    int serial = dev->kind != TCD_DEV_SIM;
+
+    if (strcmp(key, "baud") == 0 && serial) {
+        static const long bauds[] = {2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400};
+        if (!val || parse_long(val, 10, &v) < 0)
+            goto bad_baud;
+        for (size_t i = 0; i < sizeof bauds / sizeof bauds[0]; i++)
+            if (v == bauds[i]) {
+                dev->baud = (int)v;
+                return 0;
+            }
+    bad_baud:
+        snprintf(err, errlen, "baud: expected one of 2400 4800 9600 19200 38400 57600 115200 230400, got '%s'",
+                 val ? val : "");
+        return -1;
+    }
+    if ((strcmp(key, "sensors") == 0 && dev->kind != TCD_DEV_FASTRAK) ||
+        (strcmp(key, "stations") == 0 && dev->kind == TCD_DEV_FASTRAK)) {
+        long max = dev->kind == TCD_DEV_FASTRAK ? 4 : TCD_MAX_SENSORS - (dev->ert ? 1 : 0);
+        if (!val || parse_long(val, 10, &v) < 0 || v < 1 || v > max) {
+            snprintf(err, errlen, "%s: expected 1..%ld, got '%s'", key, max, val ? val : "");
+            return -1;
+        }
+        dev->sensors = (int)v;
+        return 0;
+    }
+    if (strcmp(key, "ert") == 0 && dev->kind == TCD_DEV_FLOCK && !val) {
+        dev->ert = 1;
+        dev->range = 144;
+        return 0;
+    }
+    if (strcmp(key, "hemisphere") == 0 && dev->kind == TCD_DEV_FLOCK) {
+        static const char *const hem[] = {"+x", "-x", "+y", "-y", "+z", "-z"};
+        for (int i = 0; val && i < 6; i++)
+            if (strcmp(val, hem[i]) == 0 || (val[0] == hem[i][1] && hem[i][0] == '+' && !val[1])) {
+                dev->hemisphere = i;
+                return 0;
+            }
+        snprintf(err, errlen, "hemisphere: expected +x -x +y -y +z -z, got '%s'", val ? val : "");
+        return -1;
+    }
+    if (strcmp(key, "range") == 0 && dev->kind == TCD_DEV_FLOCK) {
+        if (!val || parse_long(val, 10, &v) < 0 || (v != 36 && v != 72 && v != 144)) {
+            snprintf(err, errlen, "range: expected 36, 72 or 144 (inches), got '%s'", val ? val : "");
+            return -1;
+        }
+        dev->range = (int)v;
+        return 0;
+    }
+    if (strcmp(key, "rate") == 0 && dev->kind == TCD_DEV_SIM) {
+        if (!val || parse_double(val, &d) < 0 || d < 1 || d > 1000) {
+            snprintf(err, errlen, "rate: expected 1..1000 (Hz), got '%s'", val ? val : "");
+            return -1;
+        }
+        dev->rate = d;
+        return 0;
+    }
+    if (strcmp(key, "transport") == 0 && serial) {
+        if (val && strcmp(val, "tty") == 0)
+            dev->transport = TCD_TRANSPORT_TTY;
+        else if (val && strcmp(val, "serialport") == 0)
+            dev->transport = TCD_TRANSPORT_SERIALPORT;
+        else if (val && strcmp(val, "auto") == 0)
+            dev->transport = TCD_TRANSPORT_AUTO;
+        else {
+            snprintf(err, errlen, "transport: expected tty, serialport or auto, got '%s'", val ? val : "");
+            return -1;
+        }
+        return 0;
+    }
+    static const char *const expect[] = {"sensors, rate", "baud, sensors, ert, hemisphere, range, transport",
+                                         "baud, stations, transport"};
+    snprintf(err, errlen, "unknown option '%s'; expected one of %s", key, expect[dev->kind]);
+    return -1;
+}
+
+int tcd_device_spec_parse(const char *spec, tcd_device_spec *out_dev, char *err, size_t errlen)
+{
+    tcd_device_spec dev;
+    memset(&dev, 0, sizeof dev);
+    const char *colon = strchr(spec, ':');
+    size_t kl = colon ? (size_t)(colon - spec) : 0;
+    if (colon && kl == 3 && strncmp(spec, "sim", 3) == 0) {
+        dev.kind = TCD_DEV_SIM;
+        dev.sensors = 1;
+        dev.rate = 60.0;
+    } else if (colon && kl == 5 && strncmp(spec, "flock", 5) == 0) {
+        dev.kind = TCD_DEV_FLOCK;
+        dev.sensors = 1;
+        dev.range = 36;
+    } else if (colon && kl == 7 && strncmp(spec, "fastrak", 7) == 0) {
+        dev.kind = TCD_DEV_FASTRAK;
+        dev.sensors = 1;
+    } else {
+        snprintf(err, errlen, "expected flock:PATH, fastrak:PATH or sim:SCENE, got '%s'", spec);
+        return -1;
+    }
+    const char *p = colon + 1;
+    const char *comma = strchr(p, ',');
+    size_t pl = comma ? (size_t)(comma - p) : strlen(p);
+    if (pl == 0 || pl >= sizeof dev.path) {
+        snprintf(err, errlen, "expected a %s after '%.*s:'", pl ? "path shorter than 256 bytes" : "path",
+                 (int)kl, spec);
+        return -1;
+    }
+    memcpy(dev.path, p, pl);
+    dev.path[pl] = '\0';
+    /* Options after the path; "ert" must be seen before "sensors" is range-checked, so
+     * take two passes: flags first, then valued options. */
+    for (int pass = 0; pass < 2; pass++) {
+        const char *o = comma;
+        while (o) {
+            o++;
+            const char *next = strchr(o, ',');
+            size_t ol = next ? (size_t)(next - o) : strlen(o);
+            char opt[96];
+            if (ol == 0 || ol >= sizeof opt) {
+                snprintf(err, errlen, "%s option in '%s'; expected NAME[=VALUE] after each ','",
+                         ol ? "overlong" : "empty", spec);
+                return -1;
+            }
+            memcpy(opt, o, ol);
+            opt[ol] = '\0';
+            int is_flag = strchr(opt, '=') == NULL;
+            if ((pass == 0) == is_flag) {
+                if (spec_option(&dev, opt, err, errlen) < 0)
+                    return -1;
+            }
+            o = next;
+        }
+    }
+    *out_dev = dev;
+    return 0;
+}
+
+void tcd_device_spec_format(const tcd_device_spec *dev, char *buf, size_t len)
+{
+    static const char *const hem[] = {"+x", "-x", "+y", "-y", "+z", "-z"};
+    int n;
+    switch (dev->kind) {
+    case TCD_DEV_FLOCK:
+        n = snprintf(buf, len, "flock:%s,sensors=%d%s,hemisphere=%s,range=%d", dev->path, dev->sensors,
+                     dev->ert ? ",ert" : "", hem[dev->hemisphere % 6], dev->range);
+        break;
+    case TCD_DEV_FASTRAK:
+        n = snprintf(buf, len, "fastrak:%s,stations=%d", dev->path, dev->sensors);
+        break;
+    default:
+        n = snprintf(buf, len, "sim:%s,sensors=%d,rate=%g", dev->path, dev->sensors, dev->rate);
+        return;
+    }
+    if (n > 0 && (size_t)n < len && dev->baud)
+        snprintf(buf + n, len - (size_t)n, ",baud=%d", dev->baud);
+}
+
+/* ---- the key table ---------------------------------------------------------------- */
+
+enum key_type { K_INT, K_OCTAL, K_DOUBLE, K_BOOL, K_STRING, K_DEVICE, K_LEVEL, K_SOLVER, K_LOGLEVEL,
+                K_UDP, K_MCAST, K_ALLOW };
+
+struct key_def {
+    const char *section;
+    const char *key;
+    enum key_type type;
+    size_t off;
+    size_t size;    /* for K_STRING */
+    double min, max;
+    const char *what; /* unit / meaning, for messages */
+};
+
+#define F(m) offsetof(tcd_config, m)
+static const struct key_def keys[] = {
+    {"device", "device", K_DEVICE, F(device), 0, 0, 0, NULL},
+    {"device", "watchdog", K_DOUBLE, F(watchdog), 0, 0.1, 60, "seconds"},
+    {"device", "reopen_min", K_DOUBLE, F(reopen_min), 0, 0.01, 60, "seconds"},
+    {"device", "reopen_max", K_DOUBLE, F(reopen_max), 0, 0.01, 600, "seconds"},
+    {"calibration", "file", K_STRING, F(calibration), TCD_PATH_MAX, 0, 0, "a file name"},
+    {"calibration", "level", K_LEVEL, F(level), 0, 0, 3, NULL},
+    {"calibration", "solver", K_SOLVER, F(solver), 0, 0, 0, NULL},
+    {"calibration", "max_steps", K_INT, F(max_steps), 0, 0, 1000, "steps (0 = calibration default)"},
+    {"calibration", "publish_raw", K_BOOL, F(publish_raw), 0, 0, 0, NULL},
+    {"unix", "socket", K_STRING, F(unix_path), TCD_PATH_MAX, 0, 0, "a socket path or none"},
+    {"unix", "mode", K_OCTAL, F(unix_mode), 0, 0, 0777, "octal permission bits"},
+    {"unix", "max_clients", K_INT, F(unix_max_clients), 0, 1, 1024, "clients"},
+    {"unix", "client_buffer", K_INT, F(client_buffer), 0, 4096, 16 * 1024 * 1024, "bytes"},
+    {"unix", "client_timeout", K_DOUBLE, F(client_timeout), 0, 0.1, 600, "seconds"},
+    {"udp", "listen", K_UDP, 0, 0, 0, 0, NULL},
+    {"udp", "max_subscribers", K_INT, F(udp_max_subscribers), 0, 1, 1024, "subscribers"},
+    {"udp", "lease", K_DOUBLE, F(udp_lease), 0, 1, 3600, "seconds"},
+    {"udp", "control", K_BOOL, F(udp_control), 0, 0, 0, NULL},
+    {"udp", "allow", K_ALLOW, 0, 0, 0, 0, NULL},
+    {"udp", "multicast", K_MCAST, 0, 0, 0, 0, NULL},
+    {"udp", "multicast_ttl", K_INT, F(multicast_ttl), 0, 0, 255, "hops"},
+    {"log", "level", K_LOGLEVEL, F(log_level), 0, 0, 0, NULL},
+    {"log", "status_interval", K_DOUBLE, F(status_interval), 0, 0.1, 3600, "seconds"},
+};
+#undef F
+#define NKEYS (sizeof keys / sizeof keys[0])
+
+static const char *const sections[] = {"device", "calibration", "unix", "udp", "log"};
+#define NSECTIONS (sizeof sections / sizeof sections[0])
+
+static int set_value(const struct key_def *k, const char *val, tcd_config *cfg, char *why, size_t wl)
+{
+    char *base = (char *)cfg;
+    long v;
+    double d;
+    int b;
+    switch (k->type) {
+    case K_INT:
+    case K_OCTAL:
+        if (parse_long(val, k->type == K_OCTAL ? 8 : 10, &v) < 0 || v < k->min || v > k->max) {
+            if (k->type == K_OCTAL)
+                snprintf(why, wl, "expected %s 0..0777, got '%s'", k->what, val);
+            else
+                snprintf(why, wl, "expected an integer %.0f..%.0f (%s), got '%s'", k->min, k->max, k->what, val);
+            return -1;
+        }
+        *(int *)(base + k->off) = (int)v;
+        return 0;
+    case K_DOUBLE:
+        if (parse_double(val, &d) < 0 || d < k->min || d > k->max) {
+            snprintf(why, wl, "expected a number %g..%g (%s), got '%s'", k->min, k->max, k->what, val);
+            return -1;
+        }
+        *(double *)(base + k->off) = d;
+        return 0;
+    case K_BOOL:
+        if (parse_bool(val, &b) < 0) {
+            snprintf(why, wl, "expected yes or no, got '%s'", val);
+            return -1;
+        }
+        *(int *)(base + k->off) = b;
+        return 0;
+    case K_STRING:
+        if (strlen(val) >= k->size) {
+            snprintf(why, wl, "expected %s shorter than %zu bytes", k->what, k->size);
+            return -1;
+        }
+        snprintf(base + k->off, k->size, "%s", strcmp(val, "none") == 0 ? "" : val);
+        return 0;
+    case K_LEVEL:
+        if (parse_long(val, 10, &v) < 0 || v < 0 || v > 3) {
+            snprintf(why, wl, "expected a calibration level 0..3, got '%s'", val);
+            return -1;
+        }
+        cfg->level = (int)v;
+        return 0;
+    case K_SOLVER:
+        if ((b = tcd_parse_solver(val)) < 0) {
+            snprintf(why, wl, "expected newton or simplex, got '%s'", val);
+            return -1;
+        }
+        cfg->solver = b;
+        return 0;
+    case K_LOGLEVEL:
+        if ((b = tcd_parse_log_level(val)) < 0) {
+            snprintf(why, wl, "expected error, warning, notice, info or debug, got '%s'", val);
+            return -1;
+        }
+        cfg->log_level = b;
+        return 0;
+    case K_DEVICE:
+        return tcd_device_spec_parse(val, &cfg->device, why, wl);
+    case K_UDP:
+        return tcd_parse_hostport(val, cfg->udp_host, sizeof cfg->udp_host, &cfg->udp_port, why, wl);
+    case K_MCAST: {
+        char host[64];
+        int port;
+        if (tcd_parse_hostport(val, host, sizeof host, &port, why, wl) < 0)
+            return -1;
+        uint32_t a = 0;
+        if (host[0] && (parse_ipv4(host, &a) < 0 || (a >> 28) != 0xE)) {
+            snprintf(why, wl, "expected a multicast group 224.0.0.0/4 as GROUP:PORT, got '%s'", val);
+            return -1;
+        }
+        snprintf(cfg->multicast_group, sizeof cfg->multicast_group, "%s", host);
+        cfg->multicast_port = port;
+        return 0;
+    }
+    case K_ALLOW: {
+        /* Comma- or space-separated CIDR list; replaces any earlier list. */
+        char buf[LINE_MAX_LEN];
+        snprintf(buf, sizeof buf, "%s", val);
+        cfg->nallow = 0;
+        if (strcmp(val, "none") == 0)
+            return 0;
+        for (char *save = NULL, *t = strtok_r(buf, ", \t", &save); t; t = strtok_r(NULL, ", \t", &save)) {
+            if (cfg->nallow == TCD_MAX_ALLOW) {
+                snprintf(why, wl, "expected at most %d networks", TCD_MAX_ALLOW);
+                return -1;
+            }
+            if (tcd_parse_cidr(t, &cfg->allow[cfg->nallow]) < 0) {
+                snprintf(why, wl, "expected IPv4 networks like 192.168.1.0/24, got '%s'", t);
+                return -1;
+            }
+            cfg->nallow++;
+        }
+        return 0;
+    }
+    }
+    return -1;
+}
+
+static char *trim(char *s)
+{
+    while (*s == ' ' || *s == '\t')
+        s++;
+    char *e = s + strlen(s);
+    while (e > s && (e[-1] == ' ' || e[-1] == '\t' || e[-1] == '\r'))
+        *--e = '\0';
+    return s;
+}
+
+int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config *cfg, char *err,
+                     size_t errlen)
+{
+    int seen_line[NKEYS] = {0};
+    const char *section = NULL;
+    size_t pos = 0;
+    int lineno = 0;
+    while (pos < len) {
+        lineno++;
+        size_t start = pos;
+        while (pos < len && text[pos] != '\n')
+            pos++;
+        size_t ll = pos - start;
+        if (pos < len)
+            pos++; /* the '\n' */
+        char line[LINE_MAX_LEN];
+        if (ll >= sizeof line) {
+            snprintf(err, errlen, "%s:%d: line longer than %d bytes", name, lineno, LINE_MAX_LEN - 1);
+            return -1;
+        }
+        memcpy(line, text + start, ll);
+        line[ll] = '\0';
+        if (memchr(line, '\0', ll)) {
+            snprintf(err, errlen, "%s:%d: NUL byte in text", name, lineno);
+            return -1;
+        }
+        /* A comment starts at '#' or ';' at the start or after white space. */
+        for (char *c = line; *c; c++)
+            if ((*c == '#' || *c == ';') && (c == line || c[-1] == ' ' || c[-1] == '\t')) {
+                *c = '\0';
+                break;
+            }
+        char *s = trim(line);
+        if (*s == '\0')
+            continue;
+        if (*s == '[') {
+            char *e = strchr(s, ']');
+            if (!e || e[1] != '\0') {
+                snprintf(err, errlen, "%s:%d: expected '[section]'", name, lineno);
+                return -1;
+            }
+            *e = '\0';
+            char *sn = trim(s + 1);
+            section = NULL;
+            for (size_t i = 0; i < NSECTIONS; i++)
+                if (strcmp(sn, sections[i]) == 0)
+                    section = sections[i];
+            if (!section) {
+                snprintf(err, errlen, "%s:%d: unknown section [%s]; expected device, calibration, unix, udp or log",
+                         name, lineno, sn);
+                return -1;
+            }
+            continue;
+        }
+        char *eq = strchr(s, '=');
+        if (!eq) {
+            snprintf(err, errlen, "%s:%d: expected 'key = value', '[section]' or a comment", name, lineno);
+            return -1;
+        }
+        *eq = '\0';
+        char *key = trim(s);
+        char *val = trim(eq + 1);
+        size_t vl = strlen(val);
+        if (vl >= 2 && val[0] == '"' && val[vl - 1] == '"') {
+            val[vl - 1] = '\0';
+            val++;
+        }
+        if (*key == '\0') {
+            snprintf(err, errlen, "%s:%d: expected a key before '='", name, lineno);
+            return -1;
+        }
+        /* Sections are optional: a key outside any section is looked up by name alone,
+         * except that "level" and "file" are ambiguous without one ("level" means the
+         * calibration level at top level, log levels need [log] or "log_level"). */
+        const struct key_def *k = NULL;
+        size_t ki = 0;
+        for (size_t i = 0; i < NKEYS && !k; i++) {
+            if (section && strcmp(keys[i].section, section) == 0 && strcmp(keys[i].key, key) == 0)
+                k = &keys[i], ki = i;
+            if (!section && strcmp(keys[i].key, key) == 0)
+                k = &keys[i], ki = i;
+        }
+        if (!k && !section && strcmp(key, "log_level") == 0)
+            for (size_t i = 0; i < NKEYS && !k; i++)
+                if (keys[i].type == K_LOGLEVEL)
+                    k = &keys[i], ki = i;
+        if (!k && !section && strcmp(key, "calibration") == 0)
+            k = &keys[4], ki = 4;
+        if (!k) {
+            const char *home = NULL;
+            for (size_t i = 0; i < NKEYS; i++)
+                if (strcmp(keys[i].key, key) == 0)
+                    home = keys[i].section;
+            if (home)
+                snprintf(err, errlen, "%s:%d: key '%s' belongs in [%s], not [%s]", name, lineno, key, home,
+                         section);
+            else
+                snprintf(err, errlen, "%s:%d: unknown key '%s'%s%s%s", name, lineno, key,
+                         section ? " in [" : "", section ? section : "", section ? "]" : "");
+            return -1;
+        }
+        if (seen_line[ki]) {
+            snprintf(err, errlen, "%s:%d: '%s' already set on line %d", name, lineno, key, seen_line[ki]);
+            return -1;
+        }
+        seen_line[ki] = lineno;
+        if (*val == '\0') {
+            snprintf(err, errlen, "%s:%d: %s: expected a value after '='", name, lineno, key);
+            return -1;
+        }
+        char why[256];
+        if (set_value(k, val, cfg, why, sizeof why) < 0) {
+            snprintf(err, errlen, "%s:%d: %s: %s", name, lineno, key, why);
+            return -1;
+        }
+    }
+    char why[256];
+    if (tcd_config_validate(cfg, why, sizeof why) < 0) {
+        snprintf(err, errlen, "%s: %s", name, why);
+        return -1;
+    }
+    return 0;
+}
+
+int tcd_config_validate(const tcd_config *cfg, char *err, size_t errlen)
+{
+    if (cfg->reopen_min > cfg->reopen_max) {
+        snprintf(err, errlen, "reopen_min (%g s) must not exceed reopen_max (%g s)", cfg->reopen_min,
+                 cfg->reopen_max);
+        return -1;
+    }
+    if (strlen(cfg->unix_path) >= 108) {
+        snprintf(err, errlen, "unix socket path longer than 107 bytes");
+        return -1;
+    }
+    if (cfg->unix_path[0] == '\0' && cfg->udp_host[0] == '\0' && cfg->multicast_group[0] == '\0') {
+        snprintf(err, errlen, "no output: unix socket, udp listen and multicast are all disabled");
+        return -1;
+    }
+    return 0;
+}

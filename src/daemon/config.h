@@ -1,0 +1,105 @@
+/* config — trackcald's configuration: defaults, the /etc/trackcald.conf parser and the
+ * --device SPEC parser. Everything here is pure (text in, struct out, no I/O, no globals)
+ * so that tests/check_config.c can drive every key and every error. */
+#ifndef TCD_CONFIG_H
+#define TCD_CONFIG_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define TCD_PATH_MAX 256
+#define TCD_MAX_ALLOW 16
+#define TCD_MAX_SENSORS 14
+
+enum tcd_dev_kind { TCD_DEV_SIM = 0, TCD_DEV_FLOCK = 1, TCD_DEV_FASTRAK = 2 };
+enum tcd_transport_kind { TCD_TRANSPORT_AUTO = 0, TCD_TRANSPORT_TTY = 1, TCD_TRANSPORT_SERIALPORT = 2 };
+/* Flock hemisphere, in the order of the device's 'L' command table. */
+enum tcd_hemisphere { TCD_HEM_PX = 0, TCD_HEM_NX, TCD_HEM_PY, TCD_HEM_NY, TCD_HEM_PZ, TCD_HEM_NZ };
+enum tcd_log_level { TCD_LOG_ERR = 3, TCD_LOG_WARNING = 4, TCD_LOG_NOTICE = 5, TCD_LOG_INFO = 6,
+                     TCD_LOG_DEBUG = 7 };
+
+/* One --device SPEC. */
+typedef struct {
+    int kind;                 /* enum tcd_dev_kind */
+    char path[TCD_PATH_MAX];  /* serial port path, or the scene name/path for sim */
+    int baud;                 /* 0 = the device's default */
+    int sensors;              /* birds / stations / simulated sensors; 0 = default */
+    int ert;                  /* flock: extended-range transmitter controller at address 1 */
+    int hemisphere;           /* enum tcd_hemisphere */
+    int range;                /* flock position range in inches: 36, 72, 144 */
+    double rate;              /* sim: poses per second per sensor */
+    int transport;            /* enum tcd_transport_kind */
+} tcd_device_spec;
+
+/* An IPv4 network, a.b.c.d/len (host byte order). */
+typedef struct {
+    uint32_t addr;
+    uint32_t mask;
+} tcd_cidr;
+
+typedef struct {
+    /* [device] */
+    tcd_device_spec device;
+    double watchdog;          /* seconds without a record before the port is reopened */
+    double reopen_min;        /* first reopen delay, doubling ... */
+    double reopen_max;        /* ... up to this */
+
+    /* [calibration] */
+    char calibration[TCD_PATH_MAX]; /* empty = none: publish raw at level 0 */
+    int level;                /* requested level 0..3 (clipped to what the calibration has) */
+    int solver;               /* enum tc_solver */
+    int max_steps;            /* level-3 step cap; 0 = the calibration's default */
+    int publish_raw;          /* also send the uncorrected pose */
+
+    /* [unix] */
+    char unix_path[TCD_PATH_MAX];   /* empty = no Unix socket */
+    int unix_mode;            /* permission bits of the socket file */
+    int unix_max_clients;
+    int client_buffer;        /* bytes of queued output per client */
+    double client_timeout;    /* a client whose queue stays full this long is dropped */
+
+    /* [udp] */
+    char udp_host[64];        /* empty = no UDP */
+    int udp_port;
+    int udp_max_subscribers;
+    double udp_lease;         /* longest lease granted to a CONFIRM, seconds */
+    int udp_control;          /* accept RELOAD/GET_STATUS/SET_LEVEL over UDP from loopback */
+    tcd_cidr allow[TCD_MAX_ALLOW]; /* non-loopback peers allowed to subscribe */
+    int nallow;
+    char multicast_group[64]; /* empty = no multicast output */
+    int multicast_port;
+    int multicast_ttl;
+
+    /* [log] */
+    int log_level;            /* enum tcd_log_level */
+    double status_interval;   /* seconds between STATUS messages to clients */
+} tcd_config;
+
+void tcd_config_defaults(tcd_config *out_cfg);
+
+/* Parse configuration text over the values already in cfg (so defaults, then file, then
+ * command line). name is used in messages. Returns 0, or -1 with "name:line: what was
+ * expected" in err; cfg may be partly updated on error. */
+int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config *cfg,
+                     char *err, size_t errlen);
+
+/* Parse "flock:PATH[,opt...]", "fastrak:PATH[,opt...]" or "sim:SCENE[,opt...]".
+ * Returns 0 or -1 with a one-line reason in err. */
+int tcd_device_spec_parse(const char *spec, tcd_device_spec *out_dev, char *err, size_t errlen);
+/* Write a spec back in the same syntax (for STATUS and logs). */
+void tcd_device_spec_format(const tcd_device_spec *dev, char *buf, size_t len);
+
+/* "HOST:PORT" (HOST an IPv4 literal or "localhost"; "none" disables). */
+int tcd_parse_hostport(const char *s, char *host, size_t hostlen, int *out_port, char *err,
+                       size_t errlen);
+int tcd_parse_cidr(const char *s, tcd_cidr *out_cidr);
+int tcd_cidr_match(const tcd_cidr *list, int n, uint32_t addr);
+/* "error", "warning", "notice", "info", "debug" → enum tcd_log_level, or -1. */
+int tcd_parse_log_level(const char *s);
+/* "newton" / "simplex" → enum tc_solver, or -1. */
+int tcd_parse_solver(const char *s);
+
+/* Cross-key checks (reopen_min <= reopen_max, ...). */
+int tcd_config_validate(const tcd_config *cfg, char *err, size_t errlen);
+
+#endif

@@ -1,0 +1,398 @@
+/* check_config — trackcald's configuration parser: every key, every range error, line numbers,
+ * device specs, and the shipped etc/trackcald.conf. The daemon is not a library, so the
+ * module is compiled in directly. */
+#include "daemon/config.c"
+
+#include <check.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static char err[512];
+
+static int parse(const char *text, tcd_config *cfg)
+{
+    tcd_config_defaults(cfg);
+    err[0] = '\0';
+    return tcd_config_parse(text, strlen(text), "t.conf", cfg, err, sizeof err);
+}
+
+/* The line number in "t.conf:N: ..." */
+static int err_line(void)
+{
+    int n = -1;
+    if (sscanf(err, "t.conf:%d:", &n) != 1)
+        return -1;
+    return n;
+}
+
+START_TEST(test_defaults_valid)
+{
+    tcd_config c;
+    tcd_config_defaults(&c);
+    char e[128];
+    ck_assert_int_eq(tcd_config_validate(&c, e, sizeof e), 0);
+    ck_assert_int_eq(c.device.kind, TCD_DEV_SIM);
+    ck_assert_str_eq(c.unix_path, "/run/trackcald/trackcald.sock");
+    ck_assert_str_eq(c.udp_host, "127.0.0.1");
+    ck_assert_double_eq(c.watchdog, 2.0);
+    ck_assert_int_eq(parse("", &c), 0);
+    ck_assert_int_eq(parse("# only a comment\n\n   \n; another\n", &c), 0);
+}
+END_TEST
+
+START_TEST(test_every_key)
+{
+    const char *text =
+        "[device]\n"
+        "device = flock:/dev/ttyUSB0,baud=115200,sensors=3,ert,hemisphere=-z\n"
+        "watchdog = 3.5\n"
+        "reopen_min = 0.5\n"
+        "reopen_max = 8\n"
+        "[calibration]\n"
+        "file = /var/lib/trackcal/room.tcal\n"
+        "level = 2\n"
+        "solver = simplex\n"
+        "max_steps = 40\n"
+        "publish_raw = yes\n"
+        "[unix]\n"
+        "socket = /tmp/x.sock\n"
+        "mode = 0600\n"
+        "max_clients = 7\n"
+        "client_buffer = 65536\n"
+        "client_timeout = 2.5\n"
+        "[udp]\n"
+        "listen = 0.0.0.0:9000\n"
+        "max_subscribers = 3\n"
+        "lease = 12\n"
+        "control = no\n"
+        "allow = 192.168.1.0/24, 10.0.0.0/8 172.16.5.4\n"
+        "multicast = 239.1.2.3:9001\n"
+        "multicast_ttl = 4\n"
+        "[log]\n"
+        "level = debug\n"
+        "status_interval = 0.5\n";
+    tcd_config c;
+    ck_assert_msg(parse(text, &c) == 0, "%s", err);
+    ck_assert_int_eq(c.device.kind, TCD_DEV_FLOCK);
+    ck_assert_str_eq(c.device.path, "/dev/ttyUSB0");
+    ck_assert_int_eq(c.device.baud, 115200);
+    ck_assert_int_eq(c.device.sensors, 3);
+    ck_assert_int_eq(c.device.ert, 1);
+    ck_assert_int_eq(c.device.hemisphere, TCD_HEM_NZ);
+    ck_assert_int_eq(c.device.range, 144); /* ert implies the extended range */
+    ck_assert_double_eq(c.watchdog, 3.5);
+    ck_assert_double_eq(c.reopen_min, 0.5);
+    ck_assert_double_eq(c.reopen_max, 8);
+    ck_assert_str_eq(c.calibration, "/var/lib/trackcal/room.tcal");
+    ck_assert_int_eq(c.level, 2);
+    ck_assert_int_eq(c.solver, TC_SOLVER_SIMPLEX);
+    ck_assert_int_eq(c.max_steps, 40);
+    ck_assert_int_eq(c.publish_raw, 1);
+    ck_assert_str_eq(c.unix_path, "/tmp/x.sock");
+    ck_assert_int_eq(c.unix_mode, 0600);
+    ck_assert_int_eq(c.unix_max_clients, 7);
+    ck_assert_int_eq(c.client_buffer, 65536);
+    ck_assert_double_eq(c.client_timeout, 2.5);
+    ck_assert_str_eq(c.udp_host, "0.0.0.0");
+    ck_assert_int_eq(c.udp_port, 9000);
+    ck_assert_int_eq(c.udp_max_subscribers, 3);
+    ck_assert_double_eq(c.udp_lease, 12);
+    ck_assert_int_eq(c.udp_control, 0);
+    ck_assert_int_eq(c.nallow, 3);
+    ck_assert_uint_eq(c.allow[0].addr, 0xC0A80100u);
+    ck_assert_uint_eq(c.allow[0].mask, 0xFFFFFF00u);
+    ck_assert_uint_eq(c.allow[1].addr, 0x0A000000u);
+    ck_assert_uint_eq(c.allow[2].mask, 0xFFFFFFFFu);
+    ck_assert_str_eq(c.multicast_group, "239.1.2.3");
+    ck_assert_int_eq(c.multicast_port, 9001);
+    ck_assert_int_eq(c.multicast_ttl, 4);
+    ck_assert_int_eq(c.log_level, TCD_LOG_DEBUG);
+    ck_assert_double_eq(c.status_interval, 0.5);
+}
+END_TEST
+
+START_TEST(test_sections_optional)
+{
+    tcd_config c;
+    ck_assert_msg(parse("device = sim:clean,sensors=2,rate=100\nlevel = 1\nlog_level = warning\n"
+                        "socket = none\nlisten = localhost:7000\n",
+                        &c) == 0,
+                  "%s", err);
+    ck_assert_int_eq(c.device.kind, TCD_DEV_SIM);
+    ck_assert_str_eq(c.device.path, "clean");
+    ck_assert_int_eq(c.device.sensors, 2);
+    ck_assert_double_eq(c.device.rate, 100);
+    ck_assert_int_eq(c.level, 1);
+    ck_assert_int_eq(c.log_level, TCD_LOG_WARNING);
+    ck_assert_str_eq(c.unix_path, "");
+    ck_assert_str_eq(c.udp_host, "127.0.0.1");
+    ck_assert_int_eq(c.udp_port, 7000);
+    /* comments, quotes, CRLF, spaces around [ section ] */
+    ck_assert_msg(parse("[ calibration ]\r\nfile = \"/a b/c.tcal\"   # trailing comment\r\n", &c) == 0, "%s", err);
+    ck_assert_str_eq(c.calibration, "/a b/c.tcal");
+    /* '#' inside a value without preceding space is part of the value */
+    ck_assert_msg(parse("[calibration]\nfile = /x#y\n", &c) == 0, "%s", err);
+    ck_assert_str_eq(c.calibration, "/x#y");
+}
+END_TEST
+
+/* Each bad value must fail, name the key, and point at the right line. */
+static const struct { const char *section, *key, *value; } bad_values[] = {
+    {"device", "device", "serial:/dev/x"},
+    {"device", "device", "flock:"},
+    {"device", "device", "flock:/dev/x,baud=1234"},
+    {"device", "device", "flock:/dev/x,sensors=15"},
+    {"device", "device", "flock:/dev/x,ert,sensors=14"},
+    {"device", "device", "flock:/dev/x,sensors=0"},
+    {"device", "device", "flock:/dev/x,hemisphere=up"},
+    {"device", "device", "flock:/dev/x,range=50"},
+    {"device", "device", "flock:/dev/x,stations=2"},
+    {"device", "device", "flock:/dev/x,transport=usb"},
+    {"device", "device", "fastrak:/dev/x,stations=5"},
+    {"device", "device", "fastrak:/dev/x,ert"},
+    {"device", "device", "sim:clean,rate=0"},
+    {"device", "device", "sim:clean,rate=5000"},
+    {"device", "device", "sim:clean,baud=9600"},
+    {"device", "device", "sim:clean,,rate=5"},
+    {"device", "watchdog", "0.05"},
+    {"device", "watchdog", "61"},
+    {"device", "watchdog", "two"},
+    {"device", "watchdog", "2s"},
+    {"device", "watchdog", "nan"},
+    {"device", "reopen_min", "0"},
+    {"device", "reopen_max", "601"},
+    {"calibration", "level", "4"},
+    {"calibration", "level", "-1"},
+    {"calibration", "level", "2.5"},
+    {"calibration", "solver", "gauss"},
+    {"calibration", "max_steps", "-1"},
+    {"calibration", "max_steps", "1001"},
+    {"calibration", "publish_raw", "maybe"},
+    {"unix", "mode", "0800"},
+    {"unix", "mode", "1777"},
+    {"unix", "max_clients", "0"},
+    {"unix", "max_clients", "1025"},
+    {"unix", "client_buffer", "4095"},
+    {"unix", "client_buffer", "16777217"},
+    {"unix", "client_timeout", "0"},
+    {"udp", "listen", "127.0.0.1"},
+    {"udp", "listen", "127.0.0.1:0"},
+    {"udp", "listen", "127.0.0.1:65536"},
+    {"udp", "listen", "example.com:7420"},
+    {"udp", "listen", "300.0.0.1:7420"},
+    {"udp", "max_subscribers", "0"},
+    {"udp", "max_subscribers", "1025"},
+    {"udp", "lease", "0.5"},
+    {"udp", "lease", "3601"},
+    {"udp", "control", "maybe"},
+    {"udp", "allow", "10.0.0.0/33"},
+    {"udp", "allow", "10.0.0/8"},
+    {"udp", "allow", "10.0.0.0/-1"},
+    {"udp", "allow", "1.1.1.1 1.1.1.2 1.1.1.3 1.1.1.4 1.1.1.5 1.1.1.6 1.1.1.7 1.1.1.8 1.1.1.9 "
+                     "1.1.1.10 1.1.1.11 1.1.1.12 1.1.1.13 1.1.1.14 1.1.1.15 1.1.1.16 1.1.1.17"},
+    {"udp", "multicast", "10.0.0.1:9000"},
+    {"udp", "multicast", "239.0.0.1"},
+    {"udp", "multicast_ttl", "256"},
+    {"udp", "multicast_ttl", "-1"},
+    {"log", "level", "verbose"},
+    {"log", "status_interval", "0.01"},
+    {"log", "status_interval", "3601"},
+};
+
+START_TEST(test_bad_value)
+{
+    char text[512];
+    /* two comment lines first so the offending line is line 4 */
+    snprintf(text, sizeof text, "# c\n\n[%s]\n%s = %s\n", bad_values[_i].section, bad_values[_i].key,
+             bad_values[_i].value);
+    tcd_config c;
+    ck_assert_int_eq(parse(text, &c), -1);
+    ck_assert_msg(err_line() == 4, "line in '%s'", err);
+    char keyref[64];
+    snprintf(keyref, sizeof keyref, ": %s: ", bad_values[_i].key);
+    ck_assert_msg(strstr(err, keyref) != NULL, "key not named in '%s'", err);
+    ck_assert_msg(strstr(err, "expected") != NULL, "no 'expected' in '%s'", err);
+}
+END_TEST
+
+START_TEST(test_good_edges)
+{
+    /* the ends of every numeric range are accepted */
+    static const char *const good[] = {
+        "[device]\nwatchdog = 0.1\n", "[device]\nwatchdog = 60\n", "[calibration]\nlevel = 0\n",
+        "[calibration]\nlevel = 3\n", "[calibration]\nmax_steps = 1000\n", "[unix]\nmode = 0\n",
+        "[unix]\nmode = 0777\n", "[unix]\nmax_clients = 1024\n", "[unix]\nclient_buffer = 4096\n",
+        "[udp]\nlisten = none\n", "[udp]\nlisten = 127.0.0.1:65535\n", "[udp]\nallow = 0.0.0.0/0\n",
+        "[udp]\nmulticast_ttl = 0\n", "[udp]\nmulticast = 224.0.0.1:1\n", "[log]\nlevel = error\n",
+        "[device]\ndevice = flock:/dev/x,ert,sensors=13\n", "[device]\ndevice = fastrak:/dev/x,stations=4\n",
+        "[device]\ndevice = flock:/dev/pts/3,transport=tty,hemisphere=x\n",
+    };
+    for (size_t i = 0; i < sizeof good / sizeof good[0]; i++) {
+        tcd_config c;
+        ck_assert_msg(parse(good[i], &c) == 0, "'%s': %s", good[i], err);
+    }
+}
+END_TEST
+
+START_TEST(test_syntax_errors)
+{
+    tcd_config c;
+    ck_assert_int_eq(parse("[device]\nwatchdog 3\n", &c), -1);
+    ck_assert_int_eq(err_line(), 2);
+    ck_assert_ptr_nonnull(strstr(err, "expected 'key = value'"));
+
+    ck_assert_int_eq(parse("\n\n[devices]\n", &c), -1);
+    ck_assert_int_eq(err_line(), 3);
+    ck_assert_ptr_nonnull(strstr(err, "unknown section"));
+
+    ck_assert_int_eq(parse("[device\n", &c), -1);
+    ck_assert_int_eq(err_line(), 1);
+
+    ck_assert_int_eq(parse("[udp]\nlease = 5\nbogus = 1\n", &c), -1);
+    ck_assert_int_eq(err_line(), 3);
+    ck_assert_ptr_nonnull(strstr(err, "unknown key 'bogus'"));
+
+    ck_assert_int_eq(parse("[udp]\nwatchdog = 5\n", &c), -1);
+    ck_assert_int_eq(err_line(), 2);
+    ck_assert_ptr_nonnull(strstr(err, "belongs in [device]"));
+
+    ck_assert_int_eq(parse("[udp]\nlease = 5\n\nlease = 6\n", &c), -1);
+    ck_assert_int_eq(err_line(), 4);
+    ck_assert_ptr_nonnull(strstr(err, "already set on line 2"));
+
+    ck_assert_int_eq(parse("[udp]\nlease =\n", &c), -1);
+    ck_assert_int_eq(err_line(), 2);
+
+    ck_assert_int_eq(parse(" = 5\n", &c), -1);
+    ck_assert_int_eq(err_line(), 1);
+
+    char longline[2100];
+    memset(longline, 'a', sizeof longline - 1);
+    longline[sizeof longline - 1] = '\0';
+    ck_assert_int_eq(parse(longline, &c), -1);
+    ck_assert_int_eq(err_line(), 1);
+
+    /* an embedded NUL is hostile input, not the end of the text */
+    const char nul[] = "[udp]\nlease = 5\0junk\n";
+    tcd_config_defaults(&c);
+    ck_assert_int_eq(tcd_config_parse(nul, sizeof nul - 1, "t.conf", &c, err, sizeof err), -1);
+    ck_assert_int_eq(err_line(), 2);
+}
+END_TEST
+
+START_TEST(test_cross_checks)
+{
+    tcd_config c;
+    ck_assert_int_eq(parse("[device]\nreopen_min = 5\nreopen_max = 1\n", &c), -1);
+    ck_assert_ptr_nonnull(strstr(err, "reopen_min"));
+    ck_assert_int_eq(parse("[unix]\nsocket = none\n[udp]\nlisten = none\n", &c), -1);
+    ck_assert_ptr_nonnull(strstr(err, "no output"));
+    char text[400];
+    char path[200];
+    memset(path, 'p', sizeof path - 1);
+    path[sizeof path - 1] = '\0';
+    snprintf(text, sizeof text, "[unix]\nsocket = /%s\n", path);
+    ck_assert_int_eq(parse(text, &c), -1);
+}
+END_TEST
+
+START_TEST(test_device_spec_roundtrip)
+{
+    static const char *const specs[] = {"flock:/dev/ttyS0,sensors=4,ert,hemisphere=+y,baud=38400",
+                                        "fastrak:/dev/ttyUSB1,stations=2,baud=115200",
+                                        "sim:high-warp,sensors=3,rate=120", "flock:/dev/x,range=72"};
+    for (size_t i = 0; i < sizeof specs / sizeof specs[0]; i++) {
+        tcd_device_spec a, b;
+        ck_assert_msg(tcd_device_spec_parse(specs[i], &a, err, sizeof err) == 0, "%s", err);
+        char buf[256];
+        tcd_device_spec_format(&a, buf, sizeof buf);
+        ck_assert_msg(tcd_device_spec_parse(buf, &b, err, sizeof err) == 0, "%s: %s", buf, err);
+        ck_assert_int_eq(a.kind, b.kind);
+        ck_assert_str_eq(a.path, b.path);
+        ck_assert_int_eq(a.sensors, b.sensors);
+        ck_assert_int_eq(a.ert, b.ert);
+        ck_assert_int_eq(a.hemisphere, b.hemisphere);
+        ck_assert_int_eq(a.range, b.range);
+        ck_assert_int_eq(a.baud, b.baud);
+        ck_assert_double_eq(a.rate, b.rate);
+    }
+    tcd_device_spec d;
+    ck_assert_int_eq(tcd_device_spec_parse("sim:clean", &d, err, sizeof err), 0);
+    ck_assert_int_eq(d.sensors, 1);
+    ck_assert_double_gt(d.rate, 0);
+    ck_assert_int_eq(tcd_device_spec_parse("flock:/dev/pts/1,transport=serialport", &d, err, sizeof err), 0);
+    ck_assert_int_eq(d.transport, TCD_TRANSPORT_SERIALPORT);
+    ck_assert_int_eq(tcd_device_spec_parse("clean", &d, err, sizeof err), -1);
+    ck_assert_int_eq(tcd_device_spec_parse("", &d, err, sizeof err), -1);
+}
+END_TEST
+
+START_TEST(test_cidr_match)
+{
+    tcd_cidr l[2];
+    ck_assert_int_eq(tcd_parse_cidr("192.168.7.99/24", &l[0]), 0); /* host bits are masked off */
+    ck_assert_int_eq(tcd_parse_cidr("10.1.2.3", &l[1]), 0);
+    ck_assert_int_eq(tcd_cidr_match(l, 2, 0xC0A807FEu), 1);
+    ck_assert_int_eq(tcd_cidr_match(l, 2, 0xC0A808FEu), 0);
+    ck_assert_int_eq(tcd_cidr_match(l, 2, 0x0A010203u), 1);
+    ck_assert_int_eq(tcd_cidr_match(l, 2, 0x0A010204u), 0);
+    ck_assert_int_eq(tcd_cidr_match(l, 0, 0x0A010203u), 0);
+    ck_assert_int_eq(tcd_parse_cidr("+1.2.3.4", &l[0]), -1);
+    ck_assert_int_eq(tcd_parse_cidr("1.2.3.4/", &l[0]), -1);
+}
+END_TEST
+
+/* The shipped example must parse and document every key of the table. */
+START_TEST(test_shipped_example)
+{
+    char path[512];
+    snprintf(path, sizeof path, "%s/etc/trackcald.conf", TRACKCAL_SOURCE_DIR);
+    FILE *f = fopen(path, "rb");
+    ck_assert_ptr_nonnull(f);
+    static char text[65536];
+    size_t n = fread(text, 1, sizeof text - 1, f);
+    fclose(f);
+    text[n] = '\0';
+    tcd_config c;
+    tcd_config_defaults(&c);
+    ck_assert_msg(tcd_config_parse(text, n, "trackcald.conf", &c, err, sizeof err) == 0, "%s", err);
+    for (size_t i = 0; i < NKEYS; i++) {
+        char pat[64];
+        snprintf(pat, sizeof pat, "\n%s = ", keys[i].key);
+        char pat2[64];
+        snprintf(pat2, sizeof pat2, "\n#%s = ", keys[i].key);
+        char pat3[64];
+        snprintf(pat3, sizeof pat3, "\n# %s = ", keys[i].key);
+        ck_assert_msg(strstr(text, pat) || strstr(text, pat2) || strstr(text, pat3),
+                      "etc/trackcald.conf does not document '%s'", keys[i].key);
+    }
+}
+END_TEST
+
+static Suite *config_suite(void)
+{
+    Suite *s = suite_create("config");
+    TCase *tc = tcase_create("core");
+    tcase_add_test(tc, test_defaults_valid);
+    tcase_add_test(tc, test_every_key);
+    tcase_add_test(tc, test_sections_optional);
+    tcase_add_loop_test(tc, test_bad_value, 0, (int)(sizeof bad_values / sizeof bad_values[0]));
+    tcase_add_test(tc, test_good_edges);
+    tcase_add_test(tc, test_syntax_errors);
+    tcase_add_test(tc, test_cross_checks);
+    tcase_add_test(tc, test_device_spec_roundtrip);
+    tcase_add_test(tc, test_cidr_match);
+    tcase_add_test(tc, test_shipped_example);
+    suite_add_tcase(s, tc);
+    return s;
+}
+
+int main(void)
+{
+    SRunner *sr = srunner_create(config_suite());
+    srunner_run_all(sr, CK_NORMAL);
+    int failed = srunner_ntests_failed(sr);
+    srunner_free(sr);
+    return failed ? 1 : 0;
+}
