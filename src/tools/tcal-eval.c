@@ -1,0 +1,182 @@
+/* tcal-eval — the paper's Tables 2-5: error after each calibration level on test points. */
+#include "core/stats.h"
+#include "core/tcmath.h"
+#include "io/calfile.h"
+#include "io/csv.h"
+#include "io/gridfile.h"
+#include "io/names.h"
+#include "trackcal/calib.h"
+
+#include <getopt.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define EXIT_DATA 1
+#define EXIT_USAGE 2
+#define NLEVELS 3
+
+static void usage(FILE *f)
+{
+    fprintf(f,
+            "usage: tcal-eval CAL.tcal TEST.csv [--json] [--solver newton|simplex] [--max-steps N]\n"
+            "\n"
+            "Apply levels 1, 2 and 3 to the test points' tracked poses and report the remaining\n"
+            "error against their correct poses: position error = length of the vector difference,\n"
+            "orientation error = shortest rotation angle (degrees). Statistics: mean, sample\n"
+            "standard deviation, median, trimmed mean (5%% off each end), p95, max.\n"
+            "\n"
+            "  --json             machine-readable output\n"
+            "  --solver S         level-3 inverse solver (default: the blob's)\n"
+            "  --max-steps N      level-3 step cap (default: the blob's)\n"
+            "\n"
+            "Exit status: 0 success, 1 bad input data or I/O error, 2 usage error.\n");
+}
+
+typedef struct {
+    tc_stats pos, ori;
+    int region[3];
+    int not_converged, fallback, folded, applied[4];
+} level_eval;
+
+static void print_table(const char *title, const level_eval *ev, int ori, int n)
+{
+    printf("%s, %d test points\n", title, n);
+    printf("level     mean        sd    median   trimmed       p95       max\n");
+    for (int l = 0; l < NLEVELS; l++) {
+        const tc_stats *s = ori ? &ev[l].ori : &ev[l].pos;
+        printf("%-5d %9.4f %9.4f %9.4f %9.4f %9.4f %9.4f\n", l + 1, s->mean, s->sd, s->median, s->trimmed,
+               s->p95, s->max);
+    }
+    printf("\n");
+}
+
+static void json_stats(const char *name, const tc_stats *s, int last)
+{
+    printf("      \"%s\": {\"mean\": %.10g, \"sd\": %.10g, \"median\": %.10g, \"trimmed_mean\": %.10g, "
+           "\"p95\": %.10g, \"max\": %.10g}%s\n",
+           name, s->mean, s->sd, s->median, s->trimmed, s->p95, s->max, last ? "" : ",");
+}
+
+int main(int argc, char **argv)
+{
+    static const struct option longopts[] = {{"json", no_argument, NULL, 'j'},
+                                             {"solver", required_argument, NULL, 's'},
+                                             {"max-steps", required_argument, NULL, 'm'},
+                                             {"help", no_argument, NULL, 'h'},
+                                             {NULL, 0, NULL, 0}};
+    int json = 0, solver = -1, c;
+    long max_steps = 0;
+    while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
+        switch (c) {
+        case 'j': json = 1; break;
+        case 's':
+            solver = tc_name_parse(tc_names_solver, optarg);
+            if (solver < 0) {
+                fprintf(stderr, "tcal-eval: --solver: expected newton|simplex, got '%s'\n", optarg);
+                return EXIT_USAGE;
+            }
+            break;
+        case 'm':
+            if (tc_parse_int(optarg, 1, 100000, &max_steps)) {
+                fprintf(stderr, "tcal-eval: --max-steps: expected an integer 1..100000, got '%s'\n", optarg);
+                return EXIT_USAGE;
+            }
+            break;
+        case 'h': usage(stdout); return 0;
+        default: usage(stderr); return EXIT_USAGE;
+        }
+    }
+    if (optind != argc - 2) {
+        fprintf(stderr, "tcal-eval: expected CAL.tcal and TEST.csv\n");
+        usage(stderr);
+        return EXIT_USAGE;
+    }
+    char err[512];
+    tc_calib *cal;
+    tc_provenance prov;
+    if (tc_calfile_load(argv[optind], &cal, &prov, err, sizeof err) != TC_OK) {
+        fprintf(stderr, "tcal-eval: %s\n", err);
+        return EXIT_DATA;
+    }
+    tc_testfile tf;
+    if (tc_testfile_read(argv[optind + 1], &tf, err, sizeof err) != 0) {
+        fprintf(stderr, "tcal-eval: %s\n", err);
+        tc_calib_destroy(cal);
+        return EXIT_DATA;
+    }
+    tc_apply_options ao;
+    tc_apply_options_default(cal, &ao);
+    if (solver >= 0 && solver != ao.solver) {
+        ao.solver = solver;
+        ao.max_steps = 0; /* that solver's own default cap */
+    }
+    if (max_steps)
+        ao.max_steps = (int)max_steps;
+    int n = tf.n;
+    double *pe = malloc((size_t)n * sizeof *pe), *oe = malloc((size_t)n * sizeof *oe);
+    if (!pe || !oe) {
+        fprintf(stderr, "tcal-eval: out of memory\n");
+        return EXIT_DATA;
+    }
+    level_eval ev[NLEVELS];
+    memset(ev, 0, sizeof ev);
+    for (int l = 0; l < NLEVELS; l++) {
+        ao.level = l + 1;
+        for (int i = 0; i < n; i++) {
+            tc_result r;
+            if (tc_calib_apply(cal, &ao, &tf.tracked[i], &r) != TC_OK) {
+                fprintf(stderr, "tcal-eval: %s:%d: sample rejected by the calibration\n", argv[optind + 1],
+                        tf.line[i]);
+                return EXIT_DATA;
+            }
+            pe[i] = tc_v3_norm(tc_v3_sub(r.pose.p, tf.correct[i].p));
+            oe[i] = tc_q_angle_between(r.pose.q, tf.correct[i].q) * 180 / M_PI;
+            ev[l].region[r.region]++;
+            ev[l].applied[r.level]++;
+            ev[l].not_converged += !!(r.flags & TC_FLAG_NOT_CONVERGED);
+            ev[l].fallback += !!(r.flags & TC_FLAG_FALLBACK);
+            ev[l].folded += !!(r.flags & TC_FLAG_FOLDED);
+        }
+        tc_stats_compute(pe, n, &ev[l].pos);
+        tc_stats_compute(oe, n, &ev[l].ori);
+    }
+    int has_ori = tf.has_orientation && tc_calib_has_orientation(cal);
+    const char *units = prov.units[0] ? prov.units : tf.units[0] ? tf.units : "units";
+    const level_eval *l3 = &ev[2];
+    if (json) {
+        printf("{\n  \"calibration\": \"%08x\",\n  \"points\": %d,\n  \"units\": \"%s\",\n", tc_calib_id(cal), n,
+               units);
+        printf("  \"solver\": \"%s\",\n  \"max_steps\": %d,\n", tc_name_of(tc_names_solver, ao.solver), ao.max_steps);
+        printf("  \"regions\": {\"grid\": %d, \"shell\": %d, \"outside\": %d},\n", l3->region[0], l3->region[1],
+               l3->region[2]);
+        printf("  \"level3\": {\"applied\": %d, \"fallback\": %d, \"not_converged\": %d, \"folded\": %d},\n",
+               l3->applied[3], l3->fallback, l3->not_converged, l3->folded);
+        printf("  \"levels\": [\n");
+        for (int l = 0; l < NLEVELS; l++) {
+            printf("    {\n      \"level\": %d,\n", l + 1);
+            json_stats("position", &ev[l].pos, !has_ori);
+            if (has_ori)
+                json_stats("orientation_deg", &ev[l].ori, 1);
+            printf("    }%s\n", l + 1 < NLEVELS ? "," : "");
+        }
+        printf("  ]\n}\n");
+    } else {
+        char title[128];
+        snprintf(title, sizeof title, "Position error (%s) after each calibration level", units);
+        print_table(title, ev, 0, n);
+        if (has_ori)
+            print_table("Orientation error (degrees) after each calibration level", ev, 1, n);
+        else
+            printf("(no orientation data in %s)\n\n", has_ori ? "" : tf.has_orientation ? "the calibration" : "the test file");
+        printf("regions: %d grid, %d shell, %d outside; level 3 applied to %d, fell back to level 2 on %d "
+               "(%d not converged), %d in folded cells\n",
+               l3->region[0], l3->region[1], l3->region[2], l3->applied[3], l3->fallback + l3->not_converged,
+               l3->not_converged, l3->folded);
+    }
+    free(pe);
+    free(oe);
+    tc_testfile_fini(&tf);
+    tc_calib_destroy(cal);
+    return 0;
+}
