@@ -280,7 +280,7 @@ static int ffail(tcd_fastrak_startup *sm, tcd_action *a, const char *msg)
 {
     sm->state = F_FAILED;
     a->failed = 1;
-    snprintf(a->msg, sizeof(a->msg), "fastrak start-up failed: %s", msg);
+    snprintf(a->msg, sizeof(a->msg), "fastrak start-up failed: %.130s", msg);
     return TCD_STEP_FAILED;
 }
 

@@ -411,7 +411,7 @@ static int fail(tcd_flock_startup *sm, tcd_action *a, const char *msg)
 {
     sm->state = S_FAILED;
     a->failed = 1;
-    snprintf(a->msg, sizeof(a->msg), "flock start-up failed: %s", msg);
+    snprintf(a->msg, sizeof(a->msg), "flock start-up failed: %.130s", msg);
     return TCD_STEP_FAILED;
 }
 
