@@ -1,0 +1,329 @@
+#!/usr/bin/env python3
+"""Generate the tcw test vectors from proto/PROTOCOL.md (not from the C code).
+
+Writes messages.json (for people and the Python oracle) and messages.txt (a flat
+line format the C test reads without a JSON parser). Run from anywhere:
+    python3 proto/vectors/gen_vectors.py
+The encoder here is written from the byte tables with struct; the decoders under
+test (src/proto/proto.c, tests/py/test_proto_vectors.py) are separate code.
+"""
+import json
+import math
+import os
+import struct
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+TYPES = {
+    "HELLO": 0x0001, "ERROR": 0x0002, "ACK": 0x0003, "POSE": 0x0101, "STATUS": 0x0102,
+    "SUBSCRIBE": 0x0201, "CHALLENGE": 0x0202, "SUBSCRIBE_CONFIRM": 0x0203,
+    "SUBSCRIBED": 0x0204, "UNSUBSCRIBE": 0x0205, "RELOAD": 0x0301, "GET_STATUS": 0x0302,
+    "SET_LEVEL": 0x0303,
+}
+
+
+def str8(s):
+    b = s.encode("utf-8")
+    return struct.pack(">B", len(b)) + b
+
+
+def header(type_, seq, payload_len, major=1, minor=0, length=None):
+    if length is None:
+        length = 12 + payload_len
+    return struct.pack(">IHBBI", length, type_, major, minor, seq)
+
+
+def pose7(f, prefix=""):
+    return struct.pack(">7d", *(f[prefix + k] for k in ("x", "y", "z", "qw", "qx", "qy", "qz")))
+
+
+def payload(name, f):
+    """Payload bytes of message `name` with fields f (PROTOCOL.md section 3)."""
+    if name == "POSE":
+        p = struct.pack(">IHBBHHQqq", f["frame"], f["sensor"], f["level"], f["region"],
+                        f["flags"], 0, f["t_device_us"], f["t_mono_ns"], f["t_real_ns"])
+        p += pose7(f)
+        if f["flags"] & 0x8000:
+            p += pose7(f, "raw_")
+        return p
+    if name == "STATUS":
+        p = struct.pack(">BBHIQQQQQqd", f["state"], f["level"], f["nsensors"], f["calib_id"],
+                        f["records_ok"], f["records_dropped"], f["bytes_dropped"], f["resyncs"],
+                        f["msgs_lost"], f["t_real_ns"], f["rate_hz"])
+        for k in ("units", "calib_name", "device", "state_text", "version"):
+            p += str8(f[k])
+        return p
+    if name == "HELLO":
+        return struct.pack(">II", f["caps"], f["max_lease_ms"]) + str8(f["version"]) + str8(f["node"])
+    if name == "ERROR":
+        return struct.pack(">HHI", f["code"], f["about_type"], f["about_seq"]) + str8(f["text"])
+    if name == "ACK":
+        return struct.pack(">HHI", f["about_type"], 0, f["about_seq"])
+    if name == "SUBSCRIBE":
+        return struct.pack(">IIQ", f["lease_ms"], f["options"], f["nonce"]) + bytes(16)
+    if name == "CHALLENGE":
+        return struct.pack(">QQ", f["nonce"], f["cookie"])
+    if name == "SUBSCRIBE_CONFIRM":
+        return struct.pack(">IIQQ", f["lease_ms"], f["options"], f["nonce"], f["cookie"])
+    if name == "SUBSCRIBED":
+        return struct.pack(">IIQ", f["lease_ms"], f["options"], f["nonce"])
+    if name == "UNSUBSCRIBE":
+        return struct.pack(">Q", f["cookie"])
+    if name == "SET_LEVEL":
+        return struct.pack(">B3x", f["level"])
+    if name in ("RELOAD", "GET_STATUS"):
+        return b""
+    raise ValueError(name)
+
+
+def message(name, seq, fields, **hdr):
+    p = payload(name, fields)
+    return header(TYPES[name], seq, len(p), **hdr) + p
+
+
+def ok(name, seq, fields, size, major=1, minor=0):
+    d = {"type": TYPES[name], "seq": seq, "ver_major": major, "ver_minor": minor}
+    d.update(fields)
+    return {"status": "ok", "consumed": size, "fields": d}
+
+
+def err(status, consumed):
+    return {"status": status, "consumed": consumed, "fields": {}}
+
+
+VECTORS = []
+
+
+def add(name, data, results, encode=False):
+    VECTORS.append({"name": name, "hex": data.hex(), "encode": encode, "messages": results})
+
+
+def add_valid(vname, mname, seq, fields):
+    data = message(mname, seq, fields)
+    add(vname, data, [ok(mname, seq, fields, len(data))], encode=True)
+    return data
+
+
+# ---- valid messages, every type and field ----
+R = 0.5 ** 0.5
+POSE_A = dict(frame=7, sensor=1, level=2, region=0, flags=0x4000, t_device_us=0,
+              t_mono_ns=1000000000, t_real_ns=1700000000000000000,
+              x=1.0, y=2.0, z=3.0, qw=1.0, qx=0.0, qy=0.0, qz=0.0)
+POSE_RAW = dict(frame=0xfffffffe, sensor=65535, level=3, region=1, flags=0x8000 | 0x000f,
+                t_device_us=123456789012, t_mono_ns=-5, t_real_ns=1765630000123456789,
+                x=-12.25, y=0.1, z=1e-300, qw=R, qx=0.0, qy=R, qz=0.0,
+                raw_x=-11.5, raw_y=0.3, raw_z=-0.0, raw_qw=0.5, raw_qx=-0.5, raw_qy=0.5,
+                raw_qz=-0.5)
+POSE_OUT = dict(frame=1, sensor=2, level=1, region=2, flags=0x0004, t_device_us=1,
+                t_mono_ns=2**63 - 1, t_real_ns=-(2**63),
+                x=30.0, y=-40.0, z=12.5, qw=0.0, qx=0.0, qy=0.0, qz=1.0)
+STATUS_A = dict(state=1, level=3, nsensors=4, calib_id=0xdeadbeef, records_ok=2**64 - 1,
+                records_dropped=12, bytes_dropped=345, resyncs=2, msgs_lost=7,
+                t_real_ns=1765630000000000000, rate_hz=120.0, units="in",
+                calib_name="lab-2026-12", device="fastrak /dev/ttyUSB0",
+                state_text="streaming 4 sensors", version="trackcald 0.1.0")
+STATUS_EMPTY = dict(state=4, level=0, nsensors=0, calib_id=0, records_ok=0, records_dropped=0,
+                    bytes_dropped=0, resyncs=0, msgs_lost=0, t_real_ns=0, rate_hz=0.0,
+                    units="", calib_name="", device="", state_text="", version="")
+STATUS_LONG = dict(STATUS_A, state=3, units="u" * 15, calib_name="c" * 63, device="d" * 63,
+                   state_text="t" * 127, version="v" * 31)
+HELLO_A = dict(caps=3, max_lease_ms=10000, version="trackcald 0.1.0", node="lab-pc")
+ERROR_A = dict(code=3, about_type=0x0203, about_seq=42, text="subscriber table full (16)")
+ERROR_UTF8 = dict(code=7, about_type=0x0301, about_seq=1, text="grid.tcal: CRC \u00e9chou\u00e9")
+ACK_A = dict(about_type=0x0303, about_seq=9)
+SUB_A = dict(lease_ms=5000, options=3, nonce=0x0123456789abcdef)
+CHAL_A = dict(nonce=0x0123456789abcdef, cookie=0xfeedfacecafebeef)
+CONF_A = dict(lease_ms=5000, options=1, nonce=0x0123456789abcdef, cookie=0xfeedfacecafebeef)
+SUBD_A = dict(lease_ms=4000, options=1, nonce=0x0123456789abcdef)
+UNSUB_A = dict(cookie=0xfeedfacecafebeef)
+
+pose_a = add_valid("pose_basic", "POSE", 10, POSE_A)
+pose_raw = add_valid("pose_raw_flags", "POSE", 0xffffffff, POSE_RAW)
+add_valid("pose_outside_extreme_times", "POSE", 0, POSE_OUT)
+status_a = add_valid("status_streaming", "STATUS", 3, STATUS_A)
+add_valid("status_empty_strings", "STATUS", 4, STATUS_EMPTY)
+add_valid("status_max_strings", "STATUS", 5, STATUS_LONG)
+add_valid("hello", "HELLO", 1, HELLO_A)
+add_valid("error_full", "ERROR", 2, ERROR_A)
+add_valid("error_utf8", "ERROR", 3, ERROR_UTF8)
+add_valid("ack", "ACK", 4, ACK_A)
+sub_a = add_valid("subscribe", "SUBSCRIBE", 1, SUB_A)
+chal_a = add_valid("challenge", "CHALLENGE", 1, CHAL_A)
+add_valid("subscribe_confirm", "SUBSCRIBE_CONFIRM", 2, CONF_A)
+add_valid("subscribed", "SUBSCRIBED", 2, SUBD_A)
+add_valid("unsubscribe", "UNSUBSCRIBE", 3, UNSUB_A)
+add_valid("reload", "RELOAD", 5, {})
+add_valid("get_status", "GET_STATUS", 6, {})
+for lv in range(4):
+    add_valid("set_level_%d" % lv, "SET_LEVEL", 7 + lv, dict(level=lv))
+
+# ---- forward compatibility: newer minor, longer payload ----
+p = payload("POSE", POSE_A) + b"\x01\x02\x03\x04"
+add("pose_minor_extension", header(TYPES["POSE"], 11, len(p), minor=7) + p,
+    [ok("POSE", 11, POSE_A, 12 + len(p), minor=7)])
+p = payload("STATUS", STATUS_A) + b"\xff" * 9
+add("status_minor_extension", header(TYPES["STATUS"], 12, len(p), minor=1) + p,
+    [ok("STATUS", 12, STATUS_A, 12 + len(p), minor=1)])
+
+# ---- several messages per datagram, with an unknown type skipped by length ----
+unknown = header(0x7777, 99, 5) + b"hello"
+pose_b = message("POSE", 11, dict(POSE_A, sensor=2, x=4.0, flags=0x4000))
+pose_a_nofe = message("POSE", 10, dict(POSE_A, flags=0))
+add("datagram_two_poses_and_unknown", pose_a_nofe + unknown + pose_b,
+    [ok("POSE", 10, dict(POSE_A, flags=0), len(pose_a_nofe)), err("unknown", len(unknown)),
+     ok("POSE", 11, dict(POSE_A, sensor=2, x=4.0, flags=0x4000), len(pose_b))])
+add("datagram_status_then_pose", status_a + pose_raw,
+    [ok("STATUS", 3, STATUS_A, len(status_a)), ok("POSE", 0xffffffff, POSE_RAW, len(pose_raw))])
+add("datagram_pose_then_truncated", pose_a + pose_a[:50],
+    [ok("POSE", 10, POSE_A, len(pose_a)), err("truncated", 0)])
+v2 = header(TYPES["POSE"], 1, len(payload("POSE", POSE_A)), major=2) + payload("POSE", POSE_A)
+add("datagram_v2_then_v1", v2 + pose_a,
+    [err("version", len(v2)), ok("POSE", 10, POSE_A, len(pose_a))])
+
+# ---- hostile input ----
+add("empty", b"", [err("truncated", 0)])
+add("header_3_bytes", pose_a[:3], [err("truncated", 0)])
+add("header_11_bytes", pose_a[:11], [err("truncated", 0)])
+add("pose_cut_in_payload", pose_a[:103], [err("truncated", 0)])
+add("length_below_header", struct.pack(">IHBBI", 11, 0x0101, 1, 0, 0), [err("badlen", 0)])
+add("length_zero", bytes(16), [err("badlen", 0)])
+add("length_too_big", struct.pack(">IHBBI", 4097, 0x0101, 1, 0, 0) + bytes(100),
+    [err("badlen", 0)])
+add("length_huge", b"\xff" * 32, [err("badlen", 0)])
+add("major_version_0", header(TYPES["POSE"], 1, 92, major=0) + payload("POSE", POSE_A),
+    [err("version", 104)])
+add("major_version_255_short", header(TYPES["RELOAD"], 1, 0, major=255), [err("version", 12)])
+add("unknown_type_empty", header(0x0000, 1, 0), [err("unknown", 12)])
+add("unknown_type_ffff", header(0xffff, 1, 3) + b"abc", [err("unknown", 15)])
+short = payload("POSE", POSE_A)[:91]
+add("pose_payload_short", header(TYPES["POSE"], 1, len(short)) + short, [err("payload", 103)])
+rawshort = payload("POSE", dict(POSE_A, flags=0x8000, **{"raw_" + k: POSE_A[k] for k in
+                                                         ("x", "y", "z", "qw", "qx", "qy", "qz")}))
+rawshort = rawshort[:120]
+add("pose_raw_flag_payload_short", header(TYPES["POSE"], 1, len(rawshort)) + rawshort,
+    [err("payload", 12 + len(rawshort))])
+
+
+def bad_pose(vname, **kw):
+    p = payload("POSE", dict(POSE_A, **kw))
+    add(vname, header(TYPES["POSE"], 1, len(p)) + p, [err("value", 12 + len(p))])
+
+
+bad_pose("pose_level_4", level=4)
+bad_pose("pose_region_3", region=3)
+bad_pose("pose_quat_zero", qw=0.0)
+bad_pose("pose_quat_norm_1_01", qw=1.01)
+bad_pose("pose_quat_nan", qx=math.nan)
+bad_pose("pose_pos_inf", y=math.inf)
+bad_pose("pose_pos_nan", z=math.nan)
+bad_pose("pose_raw_quat_bad", flags=0x8000, raw_x=0.0, raw_y=0.0, raw_z=0.0, raw_qw=2.0,
+         raw_qx=0.0, raw_qy=0.0, raw_qz=0.0)
+# tolerance edge: |q| = 1.0009 is accepted
+edge = dict(POSE_A, qw=1.0009)
+add_valid("pose_quat_norm_within_tol", "POSE", 1, edge)
+
+
+def bad_status(vname, status, raw=None, **kw):
+    p = raw if raw is not None else payload("STATUS", dict(STATUS_A, **kw))
+    add(vname, header(TYPES["STATUS"], 1, len(p)) + p, [err(status, 12 + len(p))])
+
+
+bad_status("status_state_5", "value", state=5)
+bad_status("status_level_4", "value", level=4)
+bad_status("status_rate_nan", "value", rate_hz=math.nan)
+bad_status("status_rate_negative", "value", rate_hz=-1.0)
+bad_status("status_fixed_part_short", "payload", raw=payload("STATUS", STATUS_A)[:63])
+bad_status("status_units_too_long", "payload", units="u" * 16)
+bad_status("status_version_too_long", "payload", version="v" * 32)
+bad_status("status_string_nul", "payload", device="a\x00b")
+full = payload("STATUS", STATUS_A)
+bad_status("status_last_string_cut", "payload", raw=full[:-3])
+bad_status("status_strings_missing", "payload", raw=full[:64])
+p = struct.pack(">HHI", 1, 0, 0) + b"\xc8" + b"x" * 4
+add("error_text_len_past_end", header(TYPES["ERROR"], 1, len(p)) + p, [err("payload", 12 + len(p))])
+add("subscribe_short_payload", header(TYPES["SUBSCRIBE"], 1, 16) + sub_a[12:28],
+    [err("payload", 28)])
+add("challenge_short_payload", header(TYPES["CHALLENGE"], 1, 15) + chal_a[12:27],
+    [err("payload", 27)])
+p = struct.pack(">B3x", 4)
+add("set_level_4", header(TYPES["SET_LEVEL"], 1, 4) + p, [err("value", 16)])
+add("set_level_short", header(TYPES["SET_LEVEL"], 1, 3) + b"\x01\x00\x00", [err("payload", 15)])
+
+
+# ---- cookie: SipHash-2-4 (reference vectors from the SipHash paper) + cookie layout ----
+def siphash24(key, data):
+    M = 0xffffffffffffffff
+
+    def rotl(x, b):
+        return ((x << b) | (x >> (64 - b))) & M
+
+    k0, k1 = struct.unpack("<QQ", key)
+    v = [0x736f6d6570736575 ^ k0, 0x646f72616e646f6d ^ k1, 0x6c7967656e657261 ^ k0,
+         0x7465646279746573 ^ k1]
+
+    def rnd():
+        v[0] = (v[0] + v[1]) & M; v[1] = rotl(v[1], 13); v[1] ^= v[0]; v[0] = rotl(v[0], 32)
+        v[2] = (v[2] + v[3]) & M; v[3] = rotl(v[3], 16); v[3] ^= v[2]
+        v[0] = (v[0] + v[3]) & M; v[3] = rotl(v[3], 21); v[3] ^= v[0]
+        v[2] = (v[2] + v[1]) & M; v[1] = rotl(v[1], 17); v[1] ^= v[2]; v[2] = rotl(v[2], 32)
+
+    n = len(data)
+    tail = data[n - n % 8:] + bytes(7 - n % 8) + bytes([n & 0xff])
+    blocks = data[:n - n % 8] + tail
+    for i in range(0, len(blocks), 8):
+        m = struct.unpack("<Q", blocks[i:i + 8])[0]
+        v[3] ^= m
+        rnd(); rnd()
+        v[0] ^= m
+    v[2] ^= 0xff
+    for _ in range(4):
+        rnd()
+    return v[0] ^ v[1] ^ v[2] ^ v[3]
+
+
+KEY = bytes(range(16))
+# The SipHash paper's appendix: key 00..0f, message 00..0e -> a129ca6149be45e5.
+assert siphash24(KEY, bytes(range(15))) == 0xa129ca6149be45e5
+COOKIES = []
+for addr, port, slot in ((bytes([127, 0, 0, 1]), 40000, 110354375),
+                         (bytes([192, 168, 1, 20]), 3884, 0),
+                         (bytes(15) + b"\x01", 65535, 2**64 - 1)):
+    data = addr + struct.pack(">HQ", port, slot)
+    COOKIES.append({"key": KEY.hex(), "addr": addr.hex(), "port": port, "slot": slot,
+                    "cookie": siphash24(KEY, data)})
+SIPHASH = [{"key": KEY.hex(), "data": bytes(range(n)).hex(), "hash": siphash24(KEY, bytes(range(n)))}
+           for n in (0, 1, 7, 8, 15, 16, 63)]
+
+
+def fmt(v):
+    if isinstance(v, str):
+        return "s " + (v.encode("utf-8").hex() or "-")
+    if isinstance(v, float):
+        return "d " + repr(v)
+    return "i " + str(v)
+
+
+def main():
+    with open(os.path.join(HERE, "messages.json"), "w") as f:
+        json.dump({"protocol": "tcw 1.0", "generator": "proto/vectors/gen_vectors.py",
+                   "vectors": VECTORS, "siphash": SIPHASH, "cookies": COOKIES}, f, indent=1)
+        f.write("\n")
+    with open(os.path.join(HERE, "messages.txt"), "w") as f:
+        f.write("# generated by proto/vectors/gen_vectors.py from PROTOCOL.md; do not edit\n")
+        f.write("# vector NAME / hex HEX / encode 0|1 / msg STATUS CONSUMED / f KEY i|d|s VALUE / end\n")
+        for v in VECTORS:
+            f.write("vector %s\nhex %s\nencode %d\n" % (v["name"], v["hex"] or "-", v["encode"]))
+            for m in v["messages"]:
+                f.write("msg %s %d\n" % (m["status"], m["consumed"]))
+                for k, val in m["fields"].items():
+                    f.write("f %s %s\n" % (k, fmt(val)))
+            f.write("end\n")
+        for s in SIPHASH:
+            f.write("siphash %s %s %d\n" % (s["key"], s["data"] or "-", s["hash"]))
+        for c in COOKIES:
+            f.write("cookie %s %s %d %d %d\n" % (c["key"], c["addr"], c["port"], c["slot"],
+                                                   c["cookie"]))
+
+
+if __name__ == "__main__":
+    main()
