@@ -116,7 +116,9 @@ int tc_simplex_minimize(int n, double (*f)(const double *x, void *ctx), void *ct
             for (int d = 0; d < n; d++)
                 psum[d] += p[i][d];
         double yt = try_vertex(&pb, p, y, psum, ihi, -1.0);
-        if (yt <= y[ilo]) {
+        /* Strict: on a plateau (ties at the rounding floor) expanding changes nothing and
+         * would loop forever; contracting/shrinking still closes the simplex. */
+        if (yt < y[ilo]) {
             for (int d = 0; d < n; d++)
                 psum[d] = 0;
             for (int i = 0; i <= n; i++)

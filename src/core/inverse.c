@@ -1,0 +1,192 @@
+/* inverse — s^-1(p) for the level-3 spline model: safeguarded Gauss-Newton with the
+ * analytic Jacobian (fast, the default), and the paper's downhill simplex on eq. 8. */
+#include "core/inverse.h"
+#include "core/simplex.h"
+#include "core/tcmath.h"
+
+#include <math.h>
+#include <string.h>
+
+/* Newton steps longer than this (cells, per axis) are shortened: the spline's cells are
+ * where its polynomial pieces are valid, a longer jump is guesswork. */
+#define MAX_STEP_CELLS 1.0
+#define MAX_HALVINGS 12
+
+typedef struct {
+    double lo[3], hi[3];
+} box;
+
+static int check_args(const tc_tricubic *spline, const double uvw0[3],
+                      const tc_inverse_params *prm, const tc_inverse_result *out)
+{
+    if (!spline || !spline->coef || spline->ncomp != 3 || !uvw0 || !prm || !out)
+        return TC_ERR_ARG;
+    if (!(prm->ptol >= 0) || !(prm->rtol >= 0) || !(prm->margin >= 0) || !isfinite(prm->margin))
+        return TC_ERR_ARG;
+    return TC_OK;
+}
+
+static box make_box(const tc_tricubic *spline, double margin)
+{
+    box b;
+    for (int a = 0; a < 3; a++) {
+        b.lo[a] = -margin;
+        b.hi[a] = spline->dim[a] - 1 + margin;
+    }
+    return b;
+}
+
+static void clamp_box(const box *b, double x[3])
+{
+    for (int a = 0; a < 3; a++) {
+        if (!(x[a] >= b->lo[a]))     /* NaN goes to the low side */
+            x[a] = b->lo[a];
+        else if (x[a] > b->hi[a])
+            x[a] = b->hi[a];
+    }
+}
+
+/* r = p - s(x), returns |r|; J = ds/du if jac. */
+static double residual(const tc_tricubic *spline, tc_vec3 p, const double x[3], double r[3],
+                       double *jac)
+{
+    double s[3];
+    tc_tricubic_eval(spline, x, s, jac);
+    r[0] = p.x - s[0];
+    r[1] = p.y - s[1];
+    r[2] = p.z - s[2];
+    double n = sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
+    return isfinite(n) ? n : INFINITY;
+}
+
+/* Gauss-Newton direction: J d = r; when J is (near) singular, the Levenberg-damped
+ * (J^T J + lambda I) d = J^T r, which is a short gradient-like step. Returns -1 if
+ * there is no usable direction (J vanishes). */
+static int newton_direction(const double J[9], const double r[3], double d[3])
+{
+    double Ji[9];
+    if (tc_m3_inverse(J, Ji) == 0) {
+        tc_vec3 v = tc_m3_apply(Ji, tc_v3(r[0], r[1], r[2]));
+        if (tc_v3_finite(v)) {
+            d[0] = v.x; d[1] = v.y; d[2] = v.z;
+            return 0;
+        }
+    }
+    double JtJ[9], Jt[9];
+    tc_m3_transpose(J, Jt);
+    tc_m3_mul(Jt, J, JtJ);
+    double tr = JtJ[0] + JtJ[4] + JtJ[8];
+    if (!(tr > 0) || !isfinite(tr))
+        return -1;
+    double lambda = 1e-6 * tr;
+    JtJ[0] += lambda; JtJ[4] += lambda; JtJ[8] += lambda;
+    if (tc_m3_inverse(JtJ, Ji) != 0)
+        return -1;
+    tc_vec3 v = tc_m3_apply(Ji, tc_m3_apply(Jt, tc_v3(r[0], r[1], r[2])));
+    if (!tc_v3_finite(v))
+        return -1;
+    d[0] = v.x; d[1] = v.y; d[2] = v.z;
+    return 0;
+}
+
+int tc_inverse_newton(const tc_tricubic *spline, tc_vec3 p, const double uvw0[3],
+                      const tc_inverse_params *prm, tc_inverse_result *out)
+{
+    int rc = check_args(spline, uvw0, prm, out);
+    if (rc != TC_OK)
+        return rc;
+    int cap = prm->max_steps > 0 ? prm->max_steps : TC_NEWTON_DEFAULT_STEPS;
+    box b = make_box(spline, prm->margin);
+    double x[3] = {uvw0[0], uvw0[1], uvw0[2]};
+    clamp_box(&b, x);
+
+    double r[3], J[9];
+    double rn = residual(spline, p, x, r, J);
+    int steps = 0, converged = rn < prm->rtol * 1e-3;
+    while (!converged && steps < cap) {
+        steps++;
+        double d[3];
+        if (newton_direction(J, r, d) != 0)
+            break;                        /* flat spot: no direction to go */
+        double dmax = fmax(fabs(d[0]), fmax(fabs(d[1]), fabs(d[2])));
+        if (dmax > MAX_STEP_CELLS)
+            for (int a = 0; a < 3; a++)
+                d[a] *= MAX_STEP_CELLS / dmax;
+
+        /* Backtrack until the residual drops; each trial is projected onto the box. */
+        double alpha = 1, xn[3], rnew[3], Jn[9], rnn = INFINITY;
+        int accepted = 0;
+        for (int h = 0; h <= MAX_HALVINGS; h++, alpha *= 0.5) {
+            for (int a = 0; a < 3; a++)
+                xn[a] = x[a] + alpha * d[a];
+            clamp_box(&b, xn);
+            rnn = residual(spline, p, xn, rnew, Jn);
+            if (rnn < rn) {
+                accepted = 1;
+                break;
+            }
+        }
+        if (!accepted) {
+            /* No decrease along the direction: a local minimum of |r| (a fold, a root
+             * outside the box) or the rounding floor at a root. Only the latter counts. */
+            converged = rn < prm->rtol;
+            break;
+        }
+        double dx = 0;
+        for (int a = 0; a < 3; a++)
+            dx = fmax(dx, fabs(xn[a] - x[a]));
+        memcpy(x, xn, sizeof x);
+        memcpy(r, rnew, sizeof r);
+        memcpy(J, Jn, sizeof J);
+        rn = rnn;
+        converged = (dx < prm->ptol && rn < prm->rtol) || rn < prm->rtol * 1e-3;
+    }
+    memcpy(out->uvw, x, sizeof x);
+    out->residual = rn;
+    out->steps = steps;
+    out->converged = converged;
+    return TC_OK;
+}
+
+typedef struct {
+    const tc_tricubic *spline;
+    tc_vec3 p;
+} eq8_ctx;
+
+/* Eq. 8: |p - s(u,v,w)|^2. */
+static double eq8(const double *x, void *vctx)
+{
+    const eq8_ctx *c = vctx;
+    double s[3];
+    tc_tricubic_eval(c->spline, x, s, NULL);
+    double dx = c->p.x - s[0], dy = c->p.y - s[1], dz = c->p.z - s[2];
+    return dx * dx + dy * dy + dz * dz;
+}
+
+int tc_inverse_simplex(const tc_tricubic *spline, tc_vec3 p, const double uvw0[3],
+                       const tc_inverse_params *prm, tc_inverse_result *out)
+{
+    int rc = check_args(spline, uvw0, prm, out);
+    if (rc != TC_OK)
+        return rc;
+    int cap = prm->max_steps > 0 ? prm->max_steps : TC_SIMPLEX_DEFAULT_STEPS;
+    box b = make_box(spline, prm->margin);
+    double x[3] = {uvw0[0], uvw0[1], uvw0[2]};
+    clamp_box(&b, x);
+    const double step[3] = {0.1, 0.1, 0.1};
+    eq8_ctx ctx = {spline, p};
+    int steps = 0;
+    double fmin = INFINITY;
+    /* The simplex's own test, in eq. 8's units: every vertex within ptol of the best and
+     * their squared residuals within rtol^2 of one another. */
+    int done = tc_simplex_minimize(3, eq8, &ctx, x, step, b.lo, b.hi, cap, prm->rtol * prm->rtol,
+                                   prm->ptol, &steps, &fmin);
+    if (done < 0)
+        return done;
+    double rn = sqrt(fmin);
+    memcpy(out->uvw, x, sizeof x);
+    out->residual = isfinite(rn) ? rn : INFINITY;
+    out->steps = steps;
+    out->converged = (done == 1 && rn < prm->rtol) || rn < prm->rtol * 1e-3;
+    return TC_OK;
+}
