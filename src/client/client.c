@@ -1,0 +1,480 @@
+/* client — trackcald client: Unix stream or UDP subscription with cookie handshake and
+ * lease renewal, driven from tcc_next()/tcc_poll() (no threads, no blocking beyond the
+ * caller's timeout). Wire format: proto/PROTOCOL.md. */
+#include "trackcal/client.h"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <netdb.h>
+#include <poll.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/random.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <time.h>
+#include <unistd.h>
+
+struct tcc {
+    int fd;
+    int udp;
+    int state;             /* enum tcc_state */
+    int fail_err;          /* error returned once state is TCC_FAILED */
+    uint32_t tx_seq;
+    /* UDP subscription */
+    uint32_t lease_req, options;
+    uint64_t nonce, cookie;
+    int64_t next_send_ms;  /* resend / renewal due */
+    int64_t lease_end_ms;  /* our estimate of when the granted lease runs out */
+    int64_t confirm_start_ms;
+    /* receive side */
+    int have_seq;
+    uint32_t last_seq;
+    tcc_stats stats;
+    size_t dg_len, dg_off;   /* UDP: the current datagram */
+    uint8_t dg[65536];
+    tcw_stream st;           /* stream reassembly */
+};
+
+static int64_t now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
+}
+
+const char *tcc_strerror(int err)
+{
+    switch (err) {
+    case TCC_ERR_ARG: return "bad argument";
+    case TCC_ERR_SYS: return "system call failed";
+    case TCC_ERR_RESOLVE: return "host not found";
+    case TCC_ERR_CLOSED: return "daemon closed the connection";
+    case TCC_ERR_PROTO: return "corrupt stream (bad message length)";
+    case TCC_ERR_REFUSED: return "daemon refused the subscription";
+    case TCC_ERR_NOMEM: return "out of memory";
+    default: return err < 0 && err >= TCW_ERR_ARG ? tcw_strerror(err) : "unknown error";
+    }
+}
+
+static tcc *tcc_alloc(void)
+{
+    tcc *cl = calloc(1, sizeof *cl);
+    if (!cl)
+        return NULL;
+    cl->fd = -1;
+    tcw_stream_init(&cl->st);
+    return cl;
+}
+
+static int set_nonblock(int fd)
+{
+    int fl = fcntl(fd, F_GETFL);
+    return fl < 0 ? -1 : fcntl(fd, F_SETFL, fl | O_NONBLOCK);
+}
+
+/* Send one message now; seq from our counter. */
+static int send_msg(tcc *cl, tcw_msg *m)
+{
+    uint8_t buf[TCW_MAX_MSG_LEN];
+    size_t len, off = 0;
+    m->seq = ++cl->tx_seq;
+    int rc = tcw_encode(m, buf, sizeof buf, &len);
+    if (rc < 0)
+        return rc;
+    if (cl->udp) {
+        /* ECONNREFUSED: the daemon is not (yet) there; the resend timer retries */
+        if (send(cl->fd, buf, len, 0) < 0 && errno != ECONNREFUSED && errno != EAGAIN)
+            return TCC_ERR_SYS;
+        return 0;
+    }
+    /* stream: control messages are small; wait briefly for room rather than split state */
+    while (off < len) {
+        ssize_t n = send(cl->fd, buf + off, len - off, MSG_NOSIGNAL);
+        if (n > 0) {
+            off += (size_t)n;
+        } else if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
+            struct pollfd pfd = { .fd = cl->fd, .events = POLLOUT };
+            if (poll(&pfd, 1, 100) <= 0)
+                return TCC_ERR_SYS;
+        } else if (n < 0 && errno == EINTR) {
+            continue;
+        } else {
+            return n < 0 && errno == EPIPE ? TCC_ERR_CLOSED : TCC_ERR_SYS;
+        }
+    }
+    return 0;
+}
+
+static int send_subscribe(tcc *cl)
+{
+    tcw_msg m;
+    tcw_msg_init(&m, TCW_SUBSCRIBE, 0);
+    m.u.subscribe.lease_ms = cl->lease_req;
+    m.u.subscribe.options = cl->options;
+    m.u.subscribe.nonce = cl->nonce;
+    return send_msg(cl, &m);
+}
+
+static int send_confirm(tcc *cl)
+{
+    tcw_msg m;
+    tcw_msg_init(&m, TCW_SUBSCRIBE_CONFIRM, 0);
+    m.u.confirm.lease_ms = cl->lease_req;
+    m.u.confirm.options = cl->options;
+    m.u.confirm.nonce = cl->nonce;
+    m.u.confirm.cookie = cl->cookie;
+    return send_msg(cl, &m);
+}
+
+static void start_handshake(tcc *cl, int64_t now, int64_t delay_ms)
+{
+    cl->state = TCC_SUBSCRIBING;
+    cl->have_seq = 0;
+    cl->next_send_ms = now + delay_ms;
+}
+
+int tcc_open_unix(const char *path, tcc **out_cl)
+{
+    if (!path || !out_cl)
+        return TCC_ERR_ARG;
+    struct sockaddr_un sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sun_family = AF_UNIX;
+    if (strlen(path) >= sizeof sa.sun_path) {
+        errno = ENAMETOOLONG;
+        return TCC_ERR_SYS;
+    }
+    memcpy(sa.sun_path, path, strlen(path));
+    tcc *cl = tcc_alloc();
+    if (!cl)
+        return TCC_ERR_NOMEM;
+    cl->fd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    if (cl->fd < 0 || connect(cl->fd, (struct sockaddr *)&sa, sizeof sa) < 0 ||
+        set_nonblock(cl->fd) < 0) {
+        int e = errno;
+        tcc_close(cl);
+        errno = e;
+        return TCC_ERR_SYS;
+    }
+    cl->state = TCC_STREAM;
+    *out_cl = cl;
+    return 0;
+}
+
+int tcc_open_udp(const char *host, uint16_t port, uint32_t lease_ms, uint32_t options,
+                 tcc **out_cl)
+{
+    if (!host || !out_cl)
+        return TCC_ERR_ARG;
+    struct addrinfo hints, *res = NULL;
+    char portstr[8];
+    memset(&hints, 0, sizeof hints);
+    hints.ai_family = AF_UNSPEC;
+    hints.ai_socktype = SOCK_DGRAM;
+    snprintf(portstr, sizeof portstr, "%u", (unsigned)port);
+    if (getaddrinfo(host, portstr, &hints, &res) != 0 || !res)
+        return TCC_ERR_RESOLVE;
+    tcc *cl = tcc_alloc();
+    if (!cl) {
+        freeaddrinfo(res);
+        return TCC_ERR_NOMEM;
+    }
+    cl->udp = 1;
+    /* connect(): the kernel then delivers only the daemon's datagrams to us */
+    cl->fd = socket(res->ai_family, SOCK_DGRAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
+    if (cl->fd < 0 || connect(cl->fd, res->ai_addr, res->ai_addrlen) < 0) {
+        int e = errno;
+        freeaddrinfo(res);
+        tcc_close(cl);
+        errno = e;
+        return TCC_ERR_SYS;
+    }
+    freeaddrinfo(res);
+    cl->lease_req = lease_ms ? lease_ms : TCC_DEFAULT_LEASE_MS;
+    cl->options = options;
+    if (getrandom(&cl->nonce, sizeof cl->nonce, GRND_NONBLOCK) != (ssize_t)sizeof cl->nonce)
+        cl->nonce = (uint64_t)now_ms() * 0x9e3779b97f4a7c15ULL ^ (uint64_t)getpid();
+    cl->stats.handshakes = 1;
+    start_handshake(cl, now_ms(), 0);
+    int rc = send_subscribe(cl);
+    if (rc < 0) {
+        tcc_close(cl);
+        return rc;
+    }
+    cl->next_send_ms = now_ms() + TCC_RESEND_MS;
+    *out_cl = cl;
+    return 0;
+}
+
+void tcc_close(tcc *cl)
+{
+    if (!cl)
+        return;
+    if (cl->udp && cl->fd >= 0 && cl->state == TCC_SUBSCRIBED) {
+        tcw_msg m;
+        tcw_msg_init(&m, TCW_UNSUBSCRIBE, 0);
+        m.u.unsubscribe.cookie = cl->cookie;
+        (void)send_msg(cl, &m);
+    }
+    if (cl->fd >= 0)
+        close(cl->fd);
+    free(cl);
+}
+
+int tcc_fd(const tcc *cl) { return cl ? cl->fd : -1; }
+int tcc_state(const tcc *cl) { return cl ? cl->state : TCC_FAILED; }
+
+void tcc_get_stats(const tcc *cl, tcc_stats *out_stats)
+{
+    *out_stats = cl->stats;
+    if (!cl->udp)
+        out_stats->options = cl->options;
+}
+
+int tcc_timeout_ms(const tcc *cl)
+{
+    if (!cl || !cl->udp || cl->state == TCC_FAILED)
+        return -1;
+    int64_t due = cl->next_send_ms;
+    if (cl->state == TCC_SUBSCRIBED && cl->lease_end_ms < due)
+        due = cl->lease_end_ms;
+    int64_t d = due - now_ms();
+    return d < 0 ? 0 : d > 60000 ? 60000 : (int)d;
+}
+
+/* Resends, renewals, lost leases. */
+static int run_timers(tcc *cl, int64_t now)
+{
+    if (!cl->udp || cl->state == TCC_FAILED)
+        return 0;
+    if (cl->state == TCC_SUBSCRIBED && now >= cl->lease_end_ms) {
+        /* renewals went unanswered for a whole lease: the daemon forgot us (or restarted) */
+        cl->stats.handshakes++;
+        start_handshake(cl, now, 0);
+    }
+    if (cl->state == TCC_CONFIRMING && now - cl->confirm_start_ms > 10 * TCC_RESEND_MS) {
+        cl->stats.handshakes++;
+        start_handshake(cl, now, 0);
+    }
+    if (now < cl->next_send_ms)
+        return 0;
+    int rc;
+    if (cl->state == TCC_SUBSCRIBING) {
+        rc = send_subscribe(cl);
+        cl->next_send_ms = now + TCC_RESEND_MS;
+    } else if (cl->state == TCC_CONFIRMING) {
+        rc = send_confirm(cl);
+        cl->next_send_ms = now + TCC_RESEND_MS;
+    } else {
+        /* renewal; resend at the resend pace until answered */
+        rc = send_confirm(cl);
+        uint32_t third = cl->stats.lease_ms / 3;
+        cl->next_send_ms = now + (third < TCC_RESEND_MS ? third : TCC_RESEND_MS);
+    }
+    return rc;
+}
+
+/* Act on a decoded message; 1 = deliver it to the caller. */
+static int handle(tcc *cl, const tcw_msg *m)
+{
+    int64_t now;
+    if (cl->udp) {
+        switch (m->type) {
+        case TCW_CHALLENGE:
+            if (m->u.challenge.nonce != cl->nonce || cl->state == TCC_FAILED)
+                return 0;
+            cl->cookie = m->u.challenge.cookie;
+            now = now_ms();
+            if (cl->state == TCC_SUBSCRIBING) {
+                cl->state = TCC_CONFIRMING;
+                cl->confirm_start_ms = now;
+            }
+            (void)send_confirm(cl);
+            if (cl->state == TCC_CONFIRMING)
+                cl->next_send_ms = now + TCC_RESEND_MS;
+            return 0;
+        case TCW_SUBSCRIBED:
+            if (m->u.subscribed.nonce != cl->nonce)
+                return 0;
+            now = now_ms();
+            if (cl->state == TCC_SUBSCRIBED)
+                cl->stats.renewals++;
+            else
+                cl->have_seq = 0; /* a new subscription may start a new sequence */
+            cl->state = TCC_SUBSCRIBED;
+            cl->stats.lease_ms = m->u.subscribed.lease_ms;
+            cl->stats.options = m->u.subscribed.options;
+            cl->lease_end_ms = now + m->u.subscribed.lease_ms;
+            cl->next_send_ms = now + m->u.subscribed.lease_ms / 3;
+            break;
+        case TCW_ERROR:
+            if (m->u.error.code == TCW_E_BAD_VERSION) {
+                cl->state = TCC_FAILED;
+                cl->fail_err = TCC_ERR_REFUSED;
+            } else if ((m->u.error.code == TCW_E_FULL || m->u.error.code == TCW_E_NOT_ALLOWED) &&
+                       cl->state != TCC_SUBSCRIBED) {
+                start_handshake(cl, now_ms(), TCC_BACKOFF_MS);
+            } else if (m->u.error.code == TCW_E_NOT_SUBSCRIBED && cl->state == TCC_SUBSCRIBED) {
+                cl->stats.handshakes++;
+                start_handshake(cl, now_ms(), 0);
+            }
+            break;
+        default:
+            break;
+        }
+    }
+    /* sequence gaps: the daemon numbers messages to us contiguously */
+    if (cl->have_seq) {
+        uint32_t gap = m->seq - cl->last_seq - 1;
+        if (gap < 0x80000000u)
+            cl->stats.lost += gap;
+    }
+    cl->have_seq = 1;
+    cl->last_seq = m->seq;
+    cl->stats.received++;
+    return 1;
+}
+
+/* Next buffered message: 1 delivered, 0 none buffered, negative = fatal. */
+static int pop(tcc *cl, tcw_msg *out)
+{
+    if (cl->udp) {
+        while (cl->dg_off < cl->dg_len) {
+            size_t used;
+            int rc = tcw_decode(cl->dg + cl->dg_off, cl->dg_len - cl->dg_off, out, &used);
+            if (used == 0) { /* truncated or bad length: the rest of the datagram is lost */
+                cl->stats.skipped++;
+                cl->dg_off = cl->dg_len = 0;
+                break;
+            }
+            cl->dg_off += used;
+            if (rc != TCW_OK) {
+                cl->stats.skipped++;
+                continue;
+            }
+            if (handle(cl, out))
+                return 1;
+        }
+        return 0;
+    }
+    for (;;) {
+        int rc = tcw_stream_next(&cl->st, out);
+        if (rc == 0)
+            return 0;
+        if (rc == TCW_ERR_BADLEN) {
+            cl->state = TCC_FAILED;
+            cl->fail_err = TCC_ERR_PROTO;
+            return TCC_ERR_PROTO;
+        }
+        if (rc < 0) {
+            cl->stats.skipped++;
+            continue;
+        }
+        if (handle(cl, out))
+            return 1;
+    }
+}
+
+/* One nonblocking read into the buffers; 1 = got bytes, 0 = nothing, negative = fatal. */
+static int read_input(tcc *cl)
+{
+    if (cl->udp) {
+        if (cl->dg_off < cl->dg_len)
+            return 0; /* finish the current datagram first */
+        ssize_t n = recv(cl->fd, cl->dg, sizeof cl->dg, 0);
+        if (n < 0)
+            return errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR ||
+                   errno == ECONNREFUSED ? 0 : TCC_ERR_SYS;
+        cl->dg_len = (size_t)n;
+        cl->dg_off = 0;
+        return n > 0;
+    }
+    size_t space;
+    uint8_t *dst = tcw_stream_space(&cl->st, &space);
+    if (space == 0)
+        return 0;
+    ssize_t n = read(cl->fd, dst, space);
+    if (n == 0) {
+        cl->state = TCC_FAILED;
+        cl->fail_err = TCC_ERR_CLOSED;
+        return TCC_ERR_CLOSED;
+    }
+    if (n < 0)
+        return errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR ? 0 : TCC_ERR_SYS;
+    tcw_stream_commit(&cl->st, (size_t)n);
+    return 1;
+}
+
+int tcc_poll(tcc *cl)
+{
+    if (!cl)
+        return TCC_ERR_ARG;
+    if (cl->state == TCC_FAILED)
+        return cl->fail_err;
+    int rc = run_timers(cl, now_ms());
+    if (rc < 0)
+        return rc;
+    rc = read_input(cl);
+    return rc < 0 ? rc : 0;
+}
+
+int tcc_next(tcc *cl, tcw_msg *out, int timeout_ms)
+{
+    if (!cl || !out)
+        return TCC_ERR_ARG;
+    int64_t deadline = timeout_ms < 0 ? INT64_MAX : now_ms() + timeout_ms;
+    for (;;) {
+        int rc = pop(cl, out);
+        if (rc != 0)
+            return rc;
+        if (cl->state == TCC_FAILED)
+            return cl->fail_err;
+        int64_t now = now_ms();
+        if ((rc = run_timers(cl, now)) < 0)
+            return rc;
+        rc = read_input(cl);
+        if (rc < 0)
+            return rc;
+        if (rc > 0)
+            continue;
+        if (now >= deadline)
+            return 0;
+        int64_t wait = deadline - now;
+        int t = tcc_timeout_ms(cl);
+        if (t >= 0 && t < wait)
+            wait = t;
+        if (wait > 1000)
+            wait = 1000;
+        struct pollfd pfd = { .fd = cl->fd, .events = POLLIN };
+        if (poll(&pfd, 1, (int)wait) < 0 && errno != EINTR)
+            return TCC_ERR_SYS;
+    }
+}
+
+int tcc_send_control(tcc *cl, const tcw_msg *msg, uint32_t *out_seq)
+{
+    if (!cl || !msg)
+        return TCC_ERR_ARG;
+    if (cl->state == TCC_FAILED)
+        return cl->fail_err;
+    tcw_msg m = *msg;
+    int rc = send_msg(cl, &m);
+    if (rc == 0 && out_seq)
+        *out_seq = m.seq;
+    return rc;
+}
+
+int tcc_set_options(tcc *cl, uint32_t options)
+{
+    if (!cl)
+        return TCC_ERR_ARG;
+    cl->options = options;
+    if (cl->udp)
+        return 0;
+    tcw_msg m;
+    tcw_msg_init(&m, TCW_SUBSCRIBE, 0);
+    m.u.subscribe.options = options;
+    return send_msg(cl, &m);
+}
