@@ -1,12 +1,900 @@
-/* serve — placeholder until the pty emulator lands; refuses clearly. */
+/* serve — `tcal-sim serve`: a Flock of Birds or Fastrak on a pseudo-terminal, with
+ * readings computed by the scene physics for a scripted or live-controlled true pose.
+ *
+ * One thread, one ppoll loop. Deadlines come from the device emulators' drift-free
+ * schedules (CLOCK_MONOTONIC); everything a tick produces is one write to the pty
+ * master. The emulator keeps its own fd on the slave open so a host closing and
+ * reopening the port never hangs up the master. */
+#define _GNU_SOURCE
 #include "sim/serve.h"
 
+#include "core/tcmath.h"
+#include "physics/scene.h"
+#include "sim/control.h"
+#include "sim/devemu.h"
+#include "sim/devemu_fastrak.h"
+#include "sim/devemu_flock.h"
+#include "sim/faults.h"
+#include "sim/motion.h"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <getopt.h>
+#include <inttypes.h>
+#include <limits.h>
+#include <math.h>
+#include <poll.h>
+#include <signal.h>
 #include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+enum { PROTO_FLOCK = 0, PROTO_FASTRAK = 1 };
+
+#define MAX_CLIENTS 8
+#define TRUTH_FLUSH_NS 200000000LL
+#define REPLUG_RETRY_NS 1000000000LL
+
+typedef struct {
+    int fd;
+    tcsim_ctl_lines lines;
+} ctl_client;
+
+typedef struct {
+    /* options */
+    const char *scene_name;
+    int protocol;
+    int nsensors;
+    double rate_hz;
+    int ert;
+    long baud;
+    int baud_given;
+    const char *truth_path;
+    const char *control_path;
+    const char *link_path;
+    int stdin_control;
+    uint64_t seed;
+    int seed_given;
+    const char *motion_spec;
+    double fault_rate[TCSIM_FAULT_COUNT];
+    int slow_reset;
+    int noiseless;
+
+    /* state */
+    tcp_scene *scene;
+    tcsim_motion *motion;
+    tcsim_flock_emu flock;
+    tcsim_fastrak_emu fastrak;
+    tcsim_faults faults;
+    tcsim_out out;
+    int master, slave;
+    char slave_path[PATH_MAX];
+    FILE *truth;
+    int truth_dirty;
+    int64_t truth_flush_at;
+    int ctl_listen;
+    ctl_client clients[MAX_CLIENTS];
+    tcsim_ctl_lines stdin_lines;
+    int stdin_open;
+    int64_t t0;
+    int64_t stall_until;
+    int64_t unplug_until;
+    int unplugged;
+    int quit;
+
+    /* counters */
+    uint64_t records_written, records_lost, bytes_written, bytes_lost, records_corrupted;
+    uint64_t sample_failures;
+} server;
+
+static volatile sig_atomic_t stop_signal;
+
+static void on_signal(int sig)
+{
+    stop_signal = sig;
+}
+
+static int64_t mono_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+/* ---- options ---- */
+
+static void usage(FILE *f)
+{
+    fprintf(f,
+            "usage: tcal-sim serve SCENE [--protocol flock|fastrak] [--sensors N] [--rate HZ]\n"
+            "         [--ert] [--baud N] [--truth-log FILE] [--control PATH] [--stdin-control]\n"
+            "         [--link PATH] [--seed N] [--motion still|path|FILE] [--noiseless]\n"
+            "         [--corrupt RATE] [--drop RATE] [--truncate RATE] [--garbage RATE]\n"
+            "         [--slow-reset]\n"
+            "Emulates the tracker on a pseudo-terminal; prints the port (the --link path if\n"
+            "given) as the first line of stdout and serves until SIGTERM/SIGINT or 'quit'.\n");
+}
+
+static int parse_rate(const char *opt, const char *s, double *out)
+{
+    char *end;
+    errno = 0;
+    double v = strtod(s, &end);
+    if (end == s || *end || errno || !(v >= 0 && v <= 1)) {
+        fprintf(stderr, "tcal-sim serve: %s '%s': expected a probability in [0, 1]\n", opt, s);
+        return -1;
+    }
+    *out = v;
+    return 0;
+}
+
+static int parse_long(const char *opt, const char *s, long lo, long hi, long *out)
+{
+    char *end;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (end == s || *end || errno || v < lo || v > hi) {
+        fprintf(stderr, "tcal-sim serve: %s '%s': expected an integer in [%ld, %ld]\n", opt, s, lo,
+                hi);
+        return -1;
+    }
+    *out = v;
+    return 0;
+}
+
+static speed_t baud_speed(long baud)
+{
+    switch (baud) {
+    case 2400: return B2400;
+    case 4800: return B4800;
+    case 9600: return B9600;
+    case 19200: return B19200;
+    case 38400: return B38400;
+    case 57600: return B57600;
+    case 115200: return B115200;
+    case 230400: return B230400;
+    case 460800: return B460800;
+    case 921600: return B921600;
+    default: return 0;
+    }
+}
+
+enum {
+    OPT_PROTOCOL = 256, OPT_SENSORS, OPT_RATE, OPT_ERT, OPT_BAUD, OPT_TRUTH, OPT_CONTROL,
+    OPT_STDIN, OPT_LINK, OPT_SEED, OPT_MOTION, OPT_NOISELESS, OPT_CORRUPT, OPT_DROP,
+    OPT_TRUNCATE, OPT_GARBAGE, OPT_SLOW, OPT_HELP
+};
+
+static int parse_options(server *sv, int argc, char **argv)
+{
+    static const struct option longopts[] = {
+        {"protocol", required_argument, NULL, OPT_PROTOCOL},
+        {"sensors", required_argument, NULL, OPT_SENSORS},
+        {"rate", required_argument, NULL, OPT_RATE},
+        {"ert", no_argument, NULL, OPT_ERT},
+        {"baud", required_argument, NULL, OPT_BAUD},
+        {"truth-log", required_argument, NULL, OPT_TRUTH},
+        {"control", required_argument, NULL, OPT_CONTROL},
+        {"stdin-control", no_argument, NULL, OPT_STDIN},
+        {"link", required_argument, NULL, OPT_LINK},
+        {"seed", required_argument, NULL, OPT_SEED},
+        {"motion", required_argument, NULL, OPT_MOTION},
+        {"noiseless", no_argument, NULL, OPT_NOISELESS},
+        {"corrupt", required_argument, NULL, OPT_CORRUPT},
+        {"drop", required_argument, NULL, OPT_DROP},
+        {"truncate", required_argument, NULL, OPT_TRUNCATE},
+        {"garbage", required_argument, NULL, OPT_GARBAGE},
+        {"slow-reset", no_argument, NULL, OPT_SLOW},
+        {"help", no_argument, NULL, OPT_HELP},
+        {NULL, 0, NULL, 0},
+    };
+    sv->protocol = PROTO_FLOCK;
+    sv->nsensors = 1;
+    sv->baud = 115200;
+    sv->motion_spec = "still";
+    optind = 1;
+    opterr = 0;
+    int c;
+    long v;
+    while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
+        switch (c) {
+        case OPT_PROTOCOL:
+            if (strcmp(optarg, "flock") == 0 || strcmp(optarg, "minibird") == 0)
+                sv->protocol = PROTO_FLOCK;
+            else if (strcmp(optarg, "fastrak") == 0)
+                sv->protocol = PROTO_FASTRAK;
+            else {
+                fprintf(stderr, "tcal-sim serve: --protocol '%s': expected flock or fastrak\n",
+                        optarg);
+                return -1;
+            }
+            break;
+        case OPT_SENSORS:
+            if (parse_long("--sensors", optarg, 1, TCSIM_FLOCK_MAX_UNITS, &v))
+                return -1;
+            sv->nsensors = (int)v;
+            break;
+        case OPT_RATE: {
+            char *end;
+            errno = 0;
+            sv->rate_hz = strtod(optarg, &end);
+            if (end == optarg || *end || errno || !(sv->rate_hz > 0 && sv->rate_hz <= 10000)) {
+                fprintf(stderr, "tcal-sim serve: --rate '%s': expected Hz in (0, 10000]\n", optarg);
+                return -1;
+            }
+            break;
+        }
+        case OPT_ERT: sv->ert = 1; break;
+        case OPT_BAUD:
+            if (parse_long("--baud", optarg, 1, 921600, &sv->baud))
+                return -1;
+            if (!baud_speed(sv->baud)) {
+                fprintf(stderr, "tcal-sim serve: --baud %ld: expected 2400, 4800, 9600, 19200, "
+                                "38400, 57600, 115200, 230400, 460800 or 921600\n", sv->baud);
+                return -1;
+            }
+            sv->baud_given = 1;
+            break;
+        case OPT_TRUTH: sv->truth_path = optarg; break;
+        case OPT_CONTROL: sv->control_path = optarg; break;
+        case OPT_STDIN: sv->stdin_control = 1; break;
+        case OPT_LINK: sv->link_path = optarg; break;
+        case OPT_SEED: {
+            char *end;
+            errno = 0;
+            unsigned long long s = strtoull(optarg, &end, 0);
+            if (end == optarg || *end || errno || optarg[0] == '-') {
+                fprintf(stderr, "tcal-sim serve: --seed '%s': expected an unsigned integer\n", optarg);
+                return -1;
+            }
+            sv->seed = s;
+            sv->seed_given = 1;
+            break;
+        }
+        case OPT_MOTION: sv->motion_spec = optarg; break;
+        case OPT_NOISELESS: sv->noiseless = 1; break;
+        case OPT_CORRUPT:
+        case OPT_DROP:
+        case OPT_TRUNCATE:
+        case OPT_GARBAGE:
+        {
+            static const char *const names[] = {"--corrupt", "--drop", "--truncate", "--garbage"};
+            if (parse_rate(names[c - OPT_CORRUPT], optarg, &sv->fault_rate[c - OPT_CORRUPT]))
+                return -1;
+        }
+            break;
+        case OPT_SLOW: sv->slow_reset = 1; break;
+        case OPT_HELP: usage(stdout); return 1;
+        case 'h': usage(stdout); return 1;
+        default:
+            fprintf(stderr, "tcal-sim serve: unknown or incomplete option '%s'\n", argv[optind - 1]);
+            usage(stderr);
+            return -1;
+        }
+    }
+    if (optind + 1 != argc) {
+        fprintf(stderr, "tcal-sim serve: expected exactly one SCENE (a bundled name or a file)\n");
+        usage(stderr);
+        return -1;
+    }
+    sv->scene_name = argv[optind];
+    if (sv->protocol == PROTO_FASTRAK && sv->nsensors > TCSIM_FASTRAK_MAX_STATIONS) {
+        fprintf(stderr, "tcal-sim serve: a Fastrak has at most %d stations (--sensors %d)\n",
+                TCSIM_FASTRAK_MAX_STATIONS, sv->nsensors);
+        return -1;
+    }
+    if (sv->protocol == PROTO_FASTRAK && sv->ert) {
+        fprintf(stderr, "tcal-sim serve: --ert is a Flock of Birds option\n");
+        return -1;
+    }
+    if (sv->protocol == PROTO_FLOCK && sv->nsensors + sv->ert > TCSIM_FLOCK_MAX_UNITS) {
+        fprintf(stderr, "tcal-sim serve: at most %d birds with --ert\n", TCSIM_FLOCK_MAX_UNITS - 1);
+        return -1;
+    }
+    return 0;
+}
+
+/* ---- pty ---- */
+
+static int pty_open(server *sv)
+{
+    int m = posix_openpt(O_RDWR | O_NOCTTY);
+    if (m < 0) {
+        fprintf(stderr, "tcal-sim serve: posix_openpt: %s\n", strerror(errno));
+        return -1;
+    }
+    char path[PATH_MAX];
+    if (grantpt(m) < 0 || unlockpt(m) < 0 || ptsname_r(m, path, sizeof path) != 0) {
+        fprintf(stderr, "tcal-sim serve: pty setup: %s\n", strerror(errno));
+        close(m);
+        return -1;
+    }
+    int s = open(path, O_RDWR | O_NOCTTY | O_CLOEXEC);
+    if (s < 0) {
+        fprintf(stderr, "tcal-sim serve: %s: %s\n", path, strerror(errno));
+        close(m);
+        return -1;
+    }
+    struct termios t;
+    if (tcgetattr(s, &t) == 0) {
+        cfmakeraw(&t);
+        t.c_cflag |= CLOCAL | CREAD;
+        cfsetispeed(&t, baud_speed(sv->baud));
+        cfsetospeed(&t, baud_speed(sv->baud));
+        tcsetattr(s, TCSANOW, &t);
+    }
+    int fl = fcntl(m, F_GETFL);
+    fcntl(m, F_SETFL, fl | O_NONBLOCK);
+    fcntl(m, F_SETFD, FD_CLOEXEC);
+    sv->master = m;
+    sv->slave = s;
+    snprintf(sv->slave_path, sizeof sv->slave_path, "%s", path);
+    return 0;
+}
+
+static void pty_close(server *sv)
+{
+    if (sv->master >= 0)
+        close(sv->master);
+    if (sv->slave >= 0)
+        close(sv->slave);
+    sv->master = sv->slave = -1;
+}
+
+/* Point the stable link at the current slave: new symlink beside it, then rename. */
+static int link_update(server *sv)
+{
+    if (!sv->link_path)
+        return 0;
+    struct stat st;
+    if (lstat(sv->link_path, &st) == 0 && !S_ISLNK(st.st_mode)) {
+        fprintf(stderr, "tcal-sim serve: --link %s exists and is not a symlink\n", sv->link_path);
+        return -1;
+    }
+    char tmp[PATH_MAX];
+    if (snprintf(tmp, sizeof tmp, "%s.%ld.tmp", sv->link_path, (long)getpid()) >= (int)sizeof tmp) {
+        fprintf(stderr, "tcal-sim serve: --link path too long\n");
+        return -1;
+    }
+    unlink(tmp);
+    if (symlink(sv->slave_path, tmp) < 0 || rename(tmp, sv->link_path) < 0) {
+        fprintf(stderr, "tcal-sim serve: --link %s: %s\n", sv->link_path, strerror(errno));
+        unlink(tmp);
+        return -1;
+    }
+    return 0;
+}
+
+static void link_remove(server *sv)
+{
+    if (!sv->link_path)
+        return;
+    char target[PATH_MAX];
+    ssize_t n = readlink(sv->link_path, target, sizeof target - 1);
+    if (n >= 0) {
+        target[n] = '\0';
+        if (strcmp(target, sv->slave_path) == 0)
+            unlink(sv->link_path);
+    }
+}
+
+/* ---- control ---- */
+
+static int control_open(server *sv)
+{
+    struct sockaddr_un sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sun_family = AF_UNIX;
+    if (strlen(sv->control_path) >= sizeof sa.sun_path) {
+        fprintf(stderr, "tcal-sim serve: --control path longer than %zu bytes\n",
+                sizeof sa.sun_path - 1);
+        return -1;
+    }
+    strcpy(sa.sun_path, sv->control_path);
+    struct stat st;
+    if (lstat(sv->control_path, &st) == 0) {
+        if (!S_ISSOCK(st.st_mode)) {
+            fprintf(stderr, "tcal-sim serve: --control %s exists and is not a socket\n",
+                    sv->control_path);
+            return -1;
+        }
+        unlink(sv->control_path); /* a stale socket from a killed run */
+    }
+    int fd = socket(AF_UNIX, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+    if (fd < 0 || bind(fd, (struct sockaddr *)&sa, sizeof sa) < 0 || listen(fd, 4) < 0) {
+        fprintf(stderr, "tcal-sim serve: --control %s: %s\n", sv->control_path, strerror(errno));
+        if (fd >= 0)
+            close(fd);
+        return -1;
+    }
+    sv->ctl_listen = fd;
+    return 0;
+}
+
+static void reply(int fd, const char *text)
+{
+    size_t n = strlen(text);
+    if (fd == STDIN_FILENO) {
+        fputs(text, stdout);
+        fflush(stdout);
+        return;
+    }
+    /* A client that does not read its replies loses them; it never blocks the loop. */
+    ssize_t r = send(fd, text, n, MSG_NOSIGNAL | MSG_DONTWAIT);
+    (void)r;
+}
+
+static void pty_unplug(server *sv, int64_t now, double seconds)
+{
+    if (!sv->unplugged) {
+        pty_close(sv);
+        sv->unplugged = 1;
+        fprintf(stderr, "tcal-sim serve: unplugged for %.3g s\n", seconds);
+    }
+    sv->unplug_until = now + (int64_t)(seconds * 1e9);
+}
+
+static void apply_command(server *sv, int fd, const char *line, int overflow, int64_t now)
+{
+    tcsim_ctl cmd;
+    char err[256], msg[768];
+    if (overflow) {
+        reply(fd, "error: line too long\n");
+        return;
+    }
+    int rc = tcsim_ctl_parse(line, sv->nsensors, &cmd, err, sizeof err);
+    if (rc == TC_ERR_ARG && err[0] == '\0')
+        return;
+    if (rc != TC_OK) {
+        snprintf(msg, sizeof msg, "error: %s\n", err);
+        reply(fd, msg);
+        return;
+    }
+    switch (cmd.kind) {
+    case TCSIM_CTL_POSE:
+        tcsim_motion_set(sv->motion, cmd.sensor, &cmd.pose);
+        break;
+    case TCSIM_CTL_RELEASE:
+        tcsim_motion_release(sv->motion, cmd.sensor);
+        break;
+    case TCSIM_CTL_FAULT:
+        if (cmd.fault == TCSIM_CTL_SLOW_RESET) {
+            sv->flock.cfg.slow = cmd.on;
+            sv->fastrak.cfg.slow = cmd.on;
+        } else {
+            tcsim_faults_set(&sv->faults, cmd.fault, cmd.value);
+        }
+        break;
+    case TCSIM_CTL_STALL:
+        sv->stall_until = cmd.on ? now + (int64_t)(cmd.value * 1e9) : now;
+        break;
+    case TCSIM_CTL_UNPLUG:
+        if (cmd.on)
+            pty_unplug(sv, now, cmd.value);
+        else
+            sv->unplug_until = now;
+        break;
+    case TCSIM_CTL_STATUS:
+        snprintf(msg, sizeof msg,
+                 "ok records=%" PRIu64 " lost=%" PRIu64 " corrupted=%" PRIu64 " bytes=%" PRIu64
+                 " bytes_lost=%" PRIu64 " stalled=%d unplugged=%d port=%.200s\n",
+                 sv->records_written, sv->records_lost, sv->records_corrupted, sv->bytes_written,
+                 sv->bytes_lost, now < sv->stall_until, sv->unplugged,
+                 sv->unplugged ? "-" : sv->slave_path);
+        reply(fd, msg);
+        return;
+    case TCSIM_CTL_QUIT:
+        sv->quit = 1;
+        break;
+    default:
+        break;
+    }
+    reply(fd, "ok\n");
+}
+
+/* Read what fd has and apply every complete line. Returns -1 at EOF or error. */
+static int control_read(server *sv, int fd, tcsim_ctl_lines *lines, int64_t now)
+{
+    char buf[1024], line[TCSIM_CTL_LINE_MAX + 1];
+    ssize_t n = read(fd, buf, sizeof buf);
+    if (n == 0 || (n < 0 && errno != EAGAIN && errno != EINTR))
+        return -1;
+    if (n < 0)
+        return 0;
+    const char *p = buf;
+    size_t left = (size_t)n;
+    int overflow;
+    while (tcsim_ctl_lines_next(lines, &p, &left, line, sizeof line, &overflow))
+        apply_command(sv, fd, line, overflow, now);
+    return 0;
+}
+
+/* ---- physics ---- */
+
+static int sample_pose(void *ctx, int sensor, int64_t t_ns, tc_pose *out_truth,
+                       tc_pose *out_reported)
+{
+    server *sv = ctx;
+    tcsim_motion_pose(sv->motion, sensor, (double)(t_ns - sv->t0) * 1e-9, out_truth);
+    if (tcp_scene_measure(sv->scene, out_truth, !sv->noiseless, out_reported) != TC_OK) {
+        sv->sample_failures++;
+        return -1;
+    }
+    return 0;
+}
+
+/* ---- output ---- */
+
+static void truth_line(server *sv, const tcsim_record_span *r, int corrupted, int64_t t_write)
+{
+    const tc_pose *a = &r->truth, *b = &r->reported;
+    fprintf(sv->truth,
+            "%d,%" PRIu32 ",%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,%.9g,"
+            "%d,%" PRId64 "\n",
+            r->sensor, r->seq, a->p.x, a->p.y, a->p.z, a->q.w, a->q.x, a->q.y, a->q.z, b->p.x,
+            b->p.y, b->p.z, b->q.w, b->q.x, b->q.y, b->q.z, corrupted, t_write);
+    sv->truth_dirty = 1;
+}
+
+/* One write per frame. A full pty (nobody reading) loses the rest, like a real line. */
+static void flush_frame(server *sv, int64_t now)
+{
+    tcsim_out *o = &sv->out;
+    if (o->len == 0) {
+        tcsim_out_clear(o);
+        return;
+    }
+    if (sv->unplugged || now < sv->stall_until || sv->master < 0) {
+        sv->bytes_lost += o->len;
+        sv->records_lost += o->nrec;
+        tcsim_out_clear(o);
+        return;
+    }
+    tcsim_faults_apply(&sv->faults, o);
+    size_t done = 0;
+    while (done < o->len) {
+        ssize_t n = write(sv->master, o->buf + done, o->len - done);
+        if (n < 0 && errno == EINTR)
+            continue;
+        if (n <= 0)
+            break;
+        done += (size_t)n;
+    }
+    int64_t t_write = mono_ns();
+    sv->bytes_written += done;
+    sv->bytes_lost += o->len - done;
+    for (size_t i = 0; i < o->nrec; i++) {
+        const tcsim_record_span *r = &o->rec[i];
+        if (r->off >= done || r->len == 0) {
+            sv->records_lost++;
+            continue;
+        }
+        int corrupted = r->corrupted || r->off + r->len > done;
+        sv->records_written++;
+        sv->records_corrupted += (uint64_t)corrupted;
+        if (sv->truth)
+            truth_line(sv, r, corrupted, t_write);
+    }
+    tcsim_out_clear(o);
+}
+
+static int64_t emu_deadline(const server *sv)
+{
+    return sv->protocol == PROTO_FLOCK ? tcsim_flock_emu_next_deadline(&sv->flock)
+                                       : tcsim_fastrak_emu_next_deadline(&sv->fastrak);
+}
+
+static void emu_input(server *sv, const uint8_t *buf, size_t n, int64_t now)
+{
+    if (sv->protocol == PROTO_FLOCK)
+        tcsim_flock_emu_input(&sv->flock, buf, n, now, sample_pose, sv, &sv->out);
+    else
+        tcsim_fastrak_emu_input(&sv->fastrak, buf, n, now, sample_pose, sv, &sv->out);
+}
+
+static void emu_tick(server *sv, int64_t now)
+{
+    if (sv->protocol == PROTO_FLOCK)
+        tcsim_flock_emu_tick(&sv->flock, now, sample_pose, sv, &sv->out);
+    else
+        tcsim_fastrak_emu_tick(&sv->fastrak, now, sample_pose, sv, &sv->out);
+}
+
+static void master_read(server *sv, int64_t now)
+{
+    uint8_t buf[4096];
+    for (;;) {
+        ssize_t n = read(sv->master, buf, sizeof buf);
+        if (n < 0 && errno == EINTR)
+            continue;
+        if (n <= 0)
+            return;
+        /* A stalled device hears nothing either. */
+        if (now >= sv->stall_until)
+            emu_input(sv, buf, (size_t)n, now);
+        if ((size_t)n < sizeof buf)
+            return;
+    }
+}
+
+static void replug(server *sv, int64_t now)
+{
+    if (pty_open(sv) < 0) {
+        sv->unplug_until = now + REPLUG_RETRY_NS;
+        return;
+    }
+    sv->unplugged = 0;
+    if (link_update(sv) < 0)
+        fprintf(stderr, "tcal-sim serve: replugged, but the link was not updated\n");
+    fprintf(stderr, "tcal-sim serve: replugged: %s\n", sv->slave_path);
+}
+
+/* ---- set-up ---- */
+
+static int setup_scene(server *sv)
+{
+    char err[512];
+    if (tcp_scene_load(sv->scene_name, &sv->scene, err, sizeof err) != TC_OK) {
+        fprintf(stderr, "tcal-sim serve: %s\n", err);
+        return -1;
+    }
+    if (sv->seed_given)
+        tcp_scene_seed(sv->scene, sv->seed);
+    int dim[3];
+    double spacing;
+    tc_vec3 origin;
+    tcp_scene_grid(sv->scene, dim, &spacing, &origin);
+    tcsim_motion_volume vol;
+    vol.half = tc_v3(spacing * (dim[0] - 1) / 2.0, spacing * (dim[1] - 1) / 2.0,
+                     spacing * (dim[2] - 1) / 2.0);
+    vol.centre = tc_v3(origin.x + vol.half.x, origin.y + vol.half.y, origin.z + vol.half.z);
+    vol.q0 = tcp_scene_q_correct(sv->scene);
+    if (tcsim_motion_create(sv->motion_spec, sv->nsensors, &vol, &sv->motion, err, sizeof err) !=
+        TC_OK) {
+        fprintf(stderr, "tcal-sim serve: --motion: %s\n", err);
+        return -1;
+    }
+    return 0;
+}
+
+static int setup_device(server *sv, int64_t now)
+{
+    char err[256];
+    if (sv->protocol == PROTO_FLOCK) {
+        tcsim_flock_cfg c;
+        tcsim_flock_cfg_default(&c);
+        c.nbirds = sv->nsensors;
+        c.erc = sv->ert;
+        c.slow = sv->slow_reset;
+        if (sv->rate_hz > 0)
+            c.rate_hz = sv->rate_hz;
+        if (tcsim_flock_emu_init(&sv->flock, &c, now, err, sizeof err) != TC_OK) {
+            fprintf(stderr, "tcal-sim serve: %s\n", err);
+            return -1;
+        }
+        if (sv->baud_given) {
+            double need = c.rate_hz * sv->nsensors * 15 * 10;
+            if (need > (double)sv->baud)
+                fprintf(stderr, "tcal-sim serve: warning: %.0f Hz x %d birds needs about %.0f baud; "
+                                "a real line at %ld could not carry it (not throttled)\n",
+                        c.rate_hz, sv->nsensors, need, sv->baud);
+        }
+    } else {
+        tcsim_fastrak_cfg c;
+        tcsim_fastrak_cfg_default(&c);
+        c.nstations = sv->nsensors;
+        c.rate_hz = sv->rate_hz;
+        c.slow = sv->slow_reset;
+        if (tcsim_fastrak_emu_init(&sv->fastrak, &c, now, err, sizeof err) != TC_OK) {
+            fprintf(stderr, "tcal-sim serve: %s\n", err);
+            return -1;
+        }
+    }
+    tcsim_faults_init(&sv->faults, sv->seed_given ? sv->seed : 1);
+    for (int f = 0; f < TCSIM_FAULT_COUNT; f++)
+        tcsim_faults_set(&sv->faults, f, sv->fault_rate[f]);
+    return 0;
+}
+
+static int setup_truth(server *sv)
+{
+    if (!sv->truth_path)
+        return 0;
+    sv->truth = fopen(sv->truth_path, "w");
+    if (!sv->truth) {
+        fprintf(stderr, "tcal-sim serve: --truth-log %s: %s\n", sv->truth_path, strerror(errno));
+        return -1;
+    }
+    setvbuf(sv->truth, NULL, _IOFBF, 1 << 16);
+    fputs("sensor,seq,true_x,true_y,true_z,true_qw,true_qx,true_qy,true_qz,"
+          "rep_x,rep_y,rep_z,rep_qw,rep_qx,rep_qy,rep_qz,corrupted,t_write_ns\n",
+          sv->truth);
+    fflush(sv->truth);
+    return 0;
+}
+
+/* ---- loop ---- */
+
+static int64_t next_wakeup(const server *sv, int64_t now)
+{
+    int64_t d = emu_deadline(sv);
+    if (sv->stall_until > now && sv->stall_until < d)
+        d = sv->stall_until;
+    if (sv->unplugged && sv->unplug_until < d)
+        d = sv->unplug_until;
+    if (sv->truth_dirty && sv->truth_flush_at < d)
+        d = sv->truth_flush_at;
+    return d;
+}
+
+static void accept_clients(server *sv)
+{
+    for (;;) {
+        int fd = accept4(sv->ctl_listen, NULL, NULL, SOCK_NONBLOCK | SOCK_CLOEXEC);
+        if (fd < 0)
+            return;
+        int slot = -1;
+        for (int i = 0; i < MAX_CLIENTS; i++)
+            if (sv->clients[i].fd < 0) {
+                slot = i;
+                break;
+            }
+        if (slot < 0) {
+            reply(fd, "error: too many control clients\n");
+            close(fd);
+            continue;
+        }
+        sv->clients[slot].fd = fd;
+        tcsim_ctl_lines_init(&sv->clients[slot].lines);
+    }
+}
+
+static int run(server *sv)
+{
+    sigset_t block, orig;
+    sigemptyset(&block);
+    sigaddset(&block, SIGTERM);
+    sigaddset(&block, SIGINT);
+    sigaddset(&block, SIGHUP);
+    sigprocmask(SIG_BLOCK, &block, &orig);
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGHUP, &sa, NULL);
+    signal(SIGPIPE, SIG_IGN);
+    sigset_t waitmask = orig;
+    sigdelset(&waitmask, SIGTERM);
+    sigdelset(&waitmask, SIGINT);
+    sigdelset(&waitmask, SIGHUP);
+
+    while (!stop_signal && !sv->quit) {
+        struct pollfd pfd[3 + MAX_CLIENTS];
+        int who[3 + MAX_CLIENTS];
+        int nfd = 0;
+        enum { W_MASTER = -1, W_LISTEN = -2, W_STDIN = -3 };
+        if (sv->master >= 0) {
+            pfd[nfd] = (struct pollfd){sv->master, POLLIN, 0};
+            who[nfd++] = W_MASTER;
+        }
+        if (sv->ctl_listen >= 0) {
+            pfd[nfd] = (struct pollfd){sv->ctl_listen, POLLIN, 0};
+            who[nfd++] = W_LISTEN;
+        }
+        if (sv->stdin_open) {
+            pfd[nfd] = (struct pollfd){STDIN_FILENO, POLLIN, 0};
+            who[nfd++] = W_STDIN;
+        }
+        for (int i = 0; i < MAX_CLIENTS; i++)
+            if (sv->clients[i].fd >= 0) {
+                pfd[nfd] = (struct pollfd){sv->clients[i].fd, POLLIN, 0};
+                who[nfd++] = i;
+            }
+        int64_t now = mono_ns();
+        int64_t wake = next_wakeup(sv, now);
+        struct timespec ts, *tsp = NULL;
+        if (wake != INT64_MAX) {
+            int64_t dt = wake > now ? wake - now : 0;
+            ts.tv_sec = (time_t)(dt / 1000000000LL);
+            ts.tv_nsec = (long)(dt % 1000000000LL);
+            tsp = &ts;
+        }
+        int rc = ppoll(pfd, (nfds_t)nfd, tsp, &waitmask);
+        if (rc < 0 && errno != EINTR) {
+            fprintf(stderr, "tcal-sim serve: ppoll: %s\n", strerror(errno));
+            return 1;
+        }
+        now = mono_ns();
+        for (int i = 0; rc > 0 && i < nfd; i++) {
+            if (!pfd[i].revents)
+                continue;
+            if (who[i] == W_MASTER) {
+                if (sv->master >= 0)
+                    master_read(sv, now);
+            } else if (who[i] == W_LISTEN) {
+                accept_clients(sv);
+            } else if (who[i] == W_STDIN) {
+                if (control_read(sv, STDIN_FILENO, &sv->stdin_lines, now) < 0)
+                    sv->stdin_open = 0;
+            } else {
+                ctl_client *c = &sv->clients[who[i]];
+                if (c->fd >= 0 && control_read(sv, c->fd, &c->lines, now) < 0) {
+                    close(c->fd);
+                    c->fd = -1;
+                }
+            }
+        }
+        if (sv->unplugged && now >= sv->unplug_until)
+            replug(sv, now);
+        emu_tick(sv, now);
+        flush_frame(sv, now);
+        if (sv->truth_dirty && now >= sv->truth_flush_at) {
+            fflush(sv->truth);
+            sv->truth_dirty = 0;
+            sv->truth_flush_at = now + TRUTH_FLUSH_NS;
+        }
+    }
+    return 0;
+}
+
+static void teardown(server *sv)
+{
+    for (int i = 0; i < MAX_CLIENTS; i++)
+        if (sv->clients[i].fd >= 0)
+            close(sv->clients[i].fd);
+    if (sv->ctl_listen >= 0) {
+        close(sv->ctl_listen);
+        unlink(sv->control_path);
+    }
+    link_remove(sv);
+    pty_close(sv);
+    if (sv->truth && fclose(sv->truth) != 0)
+        fprintf(stderr, "tcal-sim serve: --truth-log %s: %s\n", sv->truth_path, strerror(errno));
+    tcsim_motion_destroy(sv->motion);
+    tcp_scene_destroy(sv->scene);
+}
 
 int tcsim_serve_main(int argc, char **argv)
 {
-    (void)argc;
-    (void)argv;
-    fprintf(stderr, "tcal-sim serve: not available in this build\n");
-    return 2;
+    static server sv; /* large (frames, fault scratch): not on the stack */
+    memset(&sv, 0, sizeof sv);
+    sv.master = sv.slave = sv.ctl_listen = -1;
+    for (int i = 0; i < MAX_CLIENTS; i++)
+        sv.clients[i].fd = -1;
+    int rc = parse_options(&sv, argc, argv);
+    if (rc != 0)
+        return rc < 0 ? 2 : 0;
+    int64_t now = mono_ns();
+    sv.t0 = now;
+    int status = 1;
+    if (setup_scene(&sv) < 0 || setup_device(&sv, now) < 0 || setup_truth(&sv) < 0)
+        goto out;
+    if (pty_open(&sv) < 0 || link_update(&sv) < 0)
+        goto out;
+    if (sv.control_path && control_open(&sv) < 0)
+        goto out;
+    if (sv.stdin_control) {
+        sv.stdin_open = 1;
+        tcsim_ctl_lines_init(&sv.stdin_lines);
+        fcntl(STDIN_FILENO, F_SETFL, fcntl(STDIN_FILENO, F_GETFL) | O_NONBLOCK);
+    }
+    printf("%s\n", sv.link_path ? sv.link_path : sv.slave_path);
+    fflush(stdout);
+    status = run(&sv);
+    fprintf(stderr,
+            "tcal-sim serve: %s: %" PRIu64 " records written (%" PRIu64 " corrupted, %" PRIu64
+            " lost), %" PRIu64 " bytes\n",
+            stop_signal ? "signal" : "quit", sv.records_written, sv.records_corrupted,
+            sv.records_lost, sv.bytes_written);
+out:
+    teardown(&sv);
+    return status;
 }

@@ -1,0 +1,92 @@
+/* devemu — output frames and schedules for the device emulators. */
+#include "sim/devemu.h"
+
+#include <math.h>
+#include <string.h>
+
+void tcsim_out_clear(tcsim_out *out)
+{
+    out->len = 0;
+    out->nrec = 0;
+}
+
+int tcsim_out_put(tcsim_out *out, const void *bytes, size_t n)
+{
+    if (n > sizeof out->buf - out->len) {
+        out->overflow += n;
+        return -1;
+    }
+    memcpy(out->buf + out->len, bytes, n);
+    out->len += n;
+    return 0;
+}
+
+tcsim_record_span *tcsim_out_put_record(tcsim_out *out, const void *bytes, size_t n)
+{
+    if (out->nrec >= TCSIM_OUT_MAX_RECORDS || n > sizeof out->buf - out->len) {
+        out->overflow += n;
+        return NULL;
+    }
+    tcsim_record_span *r = &out->rec[out->nrec++];
+    memset(r, 0, sizeof *r);
+    r->off = out->len;
+    r->len = n;
+    memcpy(out->buf + out->len, bytes, n);
+    out->len += n;
+    return r;
+}
+
+void tcsim_sched_start(tcsim_sched *s, int64_t first_ns, int64_t period_ns)
+{
+    s->origin_ns = first_ns;
+    s->period_ns = period_ns > 0 ? period_ns : 1;
+    s->k = 0;
+    s->active = 1;
+}
+
+void tcsim_sched_stop(tcsim_sched *s)
+{
+    s->active = 0;
+}
+
+int64_t tcsim_sched_next(const tcsim_sched *s)
+{
+    if (!s->active)
+        return INT64_MAX;
+    return s->origin_ns + (int64_t)s->k * s->period_ns;
+}
+
+int tcsim_sched_due(tcsim_sched *s, int64_t now_ns, int max_behind, int64_t *out_t)
+{
+    int64_t next = tcsim_sched_next(s);
+    if (next > now_ns)
+        return 0;
+    int64_t behind = (now_ns - next) / s->period_ns;
+    if (behind > max_behind) {
+        /* Resume at the most recent deadline: the lost ones are gone, as on a real line. */
+        s->k += (uint64_t)behind;
+        next = tcsim_sched_next(s);
+    }
+    s->k++;
+    *out_t = next;
+    return 1;
+}
+
+int64_t tcsim_period_ns(double hz)
+{
+    if (!(hz > 0))
+        return INT64_MAX;
+    double p = 1e9 / hz;
+    return p < 1 ? 1 : (int64_t)llround(p);
+}
+
+tc_vec3 tcsim_hemisphere_apply(tc_vec3 p, tc_vec3 axis)
+{
+    double d = p.x * axis.x + p.y * axis.y + p.z * axis.z;
+    if (d < 0) {
+        p.x = -p.x;
+        p.y = -p.y;
+        p.z = -p.z;
+    }
+    return p;
+}

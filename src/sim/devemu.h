@@ -1,0 +1,76 @@
+/* devemu — pieces shared by the device-side emulators (devemu_flock, devemu_fastrak):
+ * the output frame they append bytes and record spans to, the pose source they call
+ * for a measurement, and the drift-free periodic schedule.
+ *
+ * The emulators are pure: bytes and a time in, bytes and state out. The caller
+ * (tcal-sim serve, or a test) owns the clock, the pty and the physics. */
+#ifndef TCSIM_DEVEMU_H
+#define TCSIM_DEVEMU_H
+
+#include "trackcal/calib.h"
+
+#include <stddef.h>
+#include <stdint.h>
+
+/* One frame: everything the device sends in one tick. 32 stations/birds of the
+ * largest record fit many times over; a tick that overflows drops the rest and counts it. */
+#define TCSIM_OUT_CAP 16384
+#define TCSIM_OUT_MAX_RECORDS 256
+
+/* Where one record sits in a frame, and what it carries. */
+typedef struct {
+    int sensor;        /* 0-based */
+    uint32_t seq;      /* per-sensor measurement counter */
+    size_t off, len;   /* bytes in tcsim_out.buf (faults may move and shorten them) */
+    int corrupted;     /* a fault touched these bytes */
+    int64_t t_ns;      /* measurement time */
+    tc_pose truth;     /* true pose, user frame */
+    tc_pose reported;  /* what the record encodes: device frame and units, after the hemisphere */
+} tcsim_record_span;
+
+typedef struct {
+    uint8_t buf[TCSIM_OUT_CAP];
+    size_t len;
+    tcsim_record_span rec[TCSIM_OUT_MAX_RECORDS];
+    size_t nrec;
+    uint64_t overflow;  /* bytes that did not fit (records are dropped whole) */
+} tcsim_out;
+
+void tcsim_out_clear(tcsim_out *out);
+/* Append reply bytes that are not a record. Returns 0, or -1 (counted) when full. */
+int tcsim_out_put(tcsim_out *out, const void *bytes, size_t n);
+/* Append a record and its span; returns the span, or NULL (counted) when full. */
+tcsim_record_span *tcsim_out_put_record(tcsim_out *out, const void *bytes, size_t n);
+
+/* The physics: truth and the tracker's reading (base frame, inches, before the
+ * device's hemisphere choice) for sensor at measurement time t_ns. Returns 0, or
+ * negative when the sensor gives no reading (the record is skipped). */
+typedef int (*tcsim_sample_fn)(void *ctx, int sensor, int64_t t_ns, tc_pose *out_truth,
+                               tc_pose *out_reported);
+
+/* Deadlines origin + k * period: computed, never accumulated, so there is no drift. */
+typedef struct {
+    int64_t origin_ns;
+    int64_t period_ns;
+    uint64_t k;        /* index of the next deadline */
+    int active;
+} tcsim_sched;
+
+/* Start with the first deadline at first_ns. */
+void tcsim_sched_start(tcsim_sched *s, int64_t first_ns, int64_t period_ns);
+void tcsim_sched_stop(tcsim_sched *s);
+/* Next deadline, or INT64_MAX when stopped. */
+int64_t tcsim_sched_next(const tcsim_sched *s);
+/* Consume the next deadline if it is due at now. More than max_behind periods late
+ * (the host process was descheduled, or the device was frozen) skips ahead instead
+ * of bursting. Returns 1 and the deadline in *out_t when one was due. */
+int tcsim_sched_due(tcsim_sched *s, int64_t now_ns, int max_behind, int64_t *out_t);
+
+/* Nanoseconds per measurement at hz (> 0). */
+int64_t tcsim_period_ns(double hz);
+
+/* Flip p to the half-space dot(p, axis) >= 0: the dipole field is symmetric in
+ * +-p, so the device's hemisphere setting is what picks the sign. */
+tc_vec3 tcsim_hemisphere_apply(tc_vec3 p, tc_vec3 axis);
+
+#endif
