@@ -39,4 +39,29 @@ void tcp_scene_grid(const tcp_scene *scene, int out_dim[3], double *out_spacing,
 /* The sensor's true constant orientation during grid acquisition (q_correct). */
 tc_quat tcp_scene_q_correct(const tcp_scene *scene);
 
+/* --- extensions (tcal-sim, tests) --- */
+
+/* The bundled scene's text, or NULL if name is not bundled. */
+const char *tcp_scene_builtin_text(const char *name);
+
+/* The scene's name (bundled name, or the name/path it was parsed under). */
+const char *tcp_scene_name(const tcp_scene *scene);
+/* The scene file's "seed" (1 if none). */
+uint64_t tcp_scene_default_seed(const tcp_scene *scene);
+/* Which sign of the ambiguous direction the tracker picks (tcp_hemisphere in emfield.h). */
+int tcp_scene_hemisphere(const tcp_scene *scene);
+
+/* The scene in its own file format, canonical and lossless (%.17g): parse(format(s)) gives
+ * the same scene. Returns the length needed (like snprintf), or -1 on error. */
+int tcp_scene_format(const tcp_scene *scene, char *buf, size_t len);
+
+/* One acquisition's apparatus error: the pose the sensor really has when the operator
+ * believes it is at nominal ("jitter" line; LEGO play, small environment changes). This is
+ * what is left after averaging many readings (paper Table 1). Draws from the noise stream. */
+void tcp_scene_jitter(tcp_scene *scene, const tc_pose *nominal, tc_pose *out_true);
+
+/* Average of nsamples noisy readings at truth: positions averaged, quaternions by
+ * sign-aligned barycenter + renormalization. Returns TC_OK, TC_ERR_ARG, TC_ERR_NOMEM. */
+int tcp_scene_acquire(tcp_scene *scene, const tc_pose *truth, int nsamples, tc_pose *out_reported);
+
 #endif

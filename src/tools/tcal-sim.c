@@ -1,0 +1,427 @@
+/* tcal-sim — simulated EM tracker calibration data from a physical scene model.
+ *
+ *   tcal-sim grid SCENE [--grid LxMxN] [--spacing S] [--samples N] [--seed N] [-o FILE]
+ *   tcal-sim test SCENE [--points N] [--samples N] [--seed N] [-o FILE]
+ *   tcal-sim scenes
+ *   tcal-sim show SCENE
+ *   tcal-sim serve ...      (pty emulator, src/sim/serve.c)
+ *
+ * Exit codes: 0 ok, 1 runtime error, 2 usage error. */
+#include "core/tcmath.h"
+#include "io/atomic.h"
+#include "physics/rng.h"
+#include "physics/scene.h"
+#include "sim/serve.h"
+
+#include <errno.h>
+#include <getopt.h>
+#include <inttypes.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define EXIT_USAGE 2
+#define MAX_SAMPLES 1000000
+#define MAX_POINTS 1000000
+
+/* Test positions and orientations come from their own stream so that changing the
+ * noise model does not move the test points. */
+#define POINT_STREAM 0x7465737470747321ULL
+
+static const char usage_text[] =
+    "usage: tcal-sim grid SCENE [--grid LxMxN] [--spacing S] [--samples N] [--seed N] [-o FILE]\n"
+    "       tcal-sim test SCENE [--points N] [--samples N] [--seed N] [-o FILE]\n"
+    "       tcal-sim scenes\n"
+    "       tcal-sim show SCENE\n"
+    "       tcal-sim serve SCENE --protocol flock|fastrak [...]   (see tcal-sim(1))\n"
+    "\n"
+    "SCENE is a bundled scene name (see 'tcal-sim scenes') or a scene file path.\n"
+    "  grid     simulate grid acquisition (tracked pose = average of --samples readings at\n"
+    "           each grid point, sensor held at the scene's q_correct); CSV to -o or stdout\n"
+    "  test     random positions inside the grid box with random orientations, averaged too\n"
+    "  scenes   list the bundled scenes\n"
+    "  show     print the parsed scene in scene-file syntax\n"
+    "options:\n"
+    "  --grid LxMxN   grid dimensions (default: the scene's)\n"
+    "  --spacing S    grid spacing in inches (default: the scene's)\n"
+    "  --samples N    readings averaged per point (default 1000)\n"
+    "  --points N     test points (default 100)\n"
+    "  --seed N       noise seed (default: the scene's 'seed')\n"
+    "  -o FILE        write FILE atomically instead of standard output\n"
+    "  -h, --help     this text\n";
+
+static int usage_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static int usage_error(const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    fputs("tcal-sim: ", stderr);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+    fputs("\nTry 'tcal-sim --help'.\n", stderr);
+    return EXIT_USAGE;
+}
+
+/* A growing text buffer for the whole output file (written in one go, atomically). */
+typedef struct {
+    char *buf;
+    size_t len, cap;
+    int oom;
+} textbuf;
+
+static void tb_printf(textbuf *tb, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void tb_printf(textbuf *tb, const char *fmt, ...)
+{
+    if (tb->oom)
+        return;
+    for (;;) {
+        va_list ap;
+        va_start(ap, fmt);
+        size_t room = tb->cap - tb->len;
+        int n = vsnprintf(tb->buf ? tb->buf + tb->len : NULL, room, fmt, ap);
+        va_end(ap);
+        if (n < 0) {
+            tb->oom = 1;
+            return;
+        }
+        if ((size_t)n < room) {
+            tb->len += (size_t)n;
+            return;
+        }
+        size_t ncap = tb->cap ? tb->cap * 2 : 65536;
+        while (ncap - tb->len <= (size_t)n)
+            ncap *= 2;
+        char *nb = realloc(tb->buf, ncap);
+        if (!nb) {
+            tb->oom = 1;
+            return;
+        }
+        tb->buf = nb;
+        tb->cap = ncap;
+    }
+}
+
+static int parse_long(const char *s, long lo, long hi, long *out)
+{
+    char *end;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (end == s || *end || errno == ERANGE || v < lo || v > hi)
+        return -1;
+    *out = v;
+    return 0;
+}
+
+static int parse_u64(const char *s, uint64_t *out)
+{
+    char *end;
+    errno = 0;
+    if (!(s[0] >= '0' && s[0] <= '9'))
+        return -1;
+    unsigned long long v = strtoull(s, &end, 10);
+    if (*end || errno == ERANGE)
+        return -1;
+    *out = (uint64_t)v;
+    return 0;
+}
+
+static int parse_dims(const char *s, int dim[3])
+{
+    int n = 0;
+    if (sscanf(s, "%dx%dx%d%n", &dim[0], &dim[1], &dim[2], &n) != 3 || s[n] != '\0')
+        return -1;
+    for (int i = 0; i < 3; i++)
+        if (dim[i] < 2 || dim[i] > 64)
+            return -1;
+    return 0;
+}
+
+static int emit(const textbuf *tb, const char *path)
+{
+    if (tb->oom) {
+        fprintf(stderr, "tcal-sim: out of memory\n");
+        return 1;
+    }
+    if (path) {
+        char err[256];
+        if (tc_atomic_write(path, tb->buf, tb->len, err, sizeof err) != 0) {
+            fprintf(stderr, "tcal-sim: %s\n", err);
+            return 1;
+        }
+        return 0;
+    }
+    if (fwrite(tb->buf, 1, tb->len, stdout) != tb->len || fflush(stdout) != 0) {
+        fprintf(stderr, "tcal-sim: writing standard output: %s\n", strerror(errno));
+        return 1;
+    }
+    return 0;
+}
+
+static int load_scene(const char *name, tcp_scene **out)
+{
+    char err[512];
+    int rc = tcp_scene_load(name, out, err, sizeof err);
+    if (rc != TC_OK) {
+        fprintf(stderr, "tcal-sim: %s\n", err[0] ? err : tc_strerror(rc));
+        return 1;
+    }
+    return 0;
+}
+
+enum { OPT_GRID = 256, OPT_SPACING, OPT_SAMPLES, OPT_POINTS, OPT_SEED };
+
+typedef struct {
+    const char *scene;
+    const char *out;
+    int dim[3];
+    int have_dim;
+    double spacing;
+    int have_spacing;
+    long samples;
+    long points;
+    uint64_t seed;
+    int have_seed;
+} sim_args;
+
+/* Parse options of grid/test; returns 0, or an exit code (help: -1). */
+static int parse_args(int argc, char **argv, int is_grid, sim_args *a)
+{
+    static const struct option grid_opts[] = {
+        {"grid", required_argument, NULL, OPT_GRID}, {"spacing", required_argument, NULL, OPT_SPACING},
+        {"samples", required_argument, NULL, OPT_SAMPLES}, {"seed", required_argument, NULL, OPT_SEED},
+        {"output", required_argument, NULL, 'o'}, {"help", no_argument, NULL, 'h'}, {NULL, 0, NULL, 0}};
+    static const struct option test_opts[] = {
+        {"points", required_argument, NULL, OPT_POINTS}, {"samples", required_argument, NULL, OPT_SAMPLES},
+        {"seed", required_argument, NULL, OPT_SEED}, {"output", required_argument, NULL, 'o'},
+        {"help", no_argument, NULL, 'h'}, {NULL, 0, NULL, 0}};
+    memset(a, 0, sizeof *a);
+    a->samples = 1000;
+    a->points = 100;
+    optind = 1;
+    opterr = 0;
+    int c;
+    while ((c = getopt_long(argc, argv, ":o:h", is_grid ? grid_opts : test_opts, NULL)) != -1) {
+        switch (c) {
+        case OPT_GRID:
+            if (parse_dims(optarg, a->dim) != 0)
+                return usage_error("--grid: expected LxMxN with each between 2 and 64, got '%s'", optarg);
+            a->have_dim = 1;
+            break;
+        case OPT_SPACING: {
+            char *end;
+            errno = 0;
+            a->spacing = strtod(optarg, &end);
+            if (end == optarg || *end || errno || !(a->spacing > 0) || !(a->spacing < 1e4))
+                return usage_error("--spacing: expected a positive number of inches, got '%s'", optarg);
+            a->have_spacing = 1;
+            break;
+        }
+        case OPT_SAMPLES:
+            if (parse_long(optarg, 1, MAX_SAMPLES, &a->samples) != 0)
+                return usage_error("--samples: expected an integer from 1 to %d, got '%s'", MAX_SAMPLES, optarg);
+            break;
+        case OPT_POINTS:
+            if (parse_long(optarg, 1, MAX_POINTS, &a->points) != 0)
+                return usage_error("--points: expected an integer from 1 to %d, got '%s'", MAX_POINTS, optarg);
+            break;
+        case OPT_SEED:
+            if (parse_u64(optarg, &a->seed) != 0)
+                return usage_error("--seed: expected an unsigned decimal integer, got '%s'", optarg);
+            a->have_seed = 1;
+            break;
+        case 'o':
+            a->out = optarg;
+            break;
+        case 'h':
+            fputs(usage_text, stdout);
+            return -1;
+        case ':':
+            return usage_error("option '%s' needs a value", argv[optind - 1]);
+        default:
+            return usage_error("unknown option '%s' for '%s'", argv[optind - 1], argv[0]);
+        }
+    }
+    if (optind >= argc)
+        return usage_error("%s: expected a SCENE (name or file)", argv[0]);
+    if (argc - optind > 1)
+        return usage_error("%s: unexpected argument '%s'", argv[0], argv[optind + 1]);
+    a->scene = argv[optind];
+    return 0;
+}
+
+/* Metadata comment lines, then the caller writes the column header. */
+static void write_header(textbuf *tb, const tcp_scene *scene, const tc_quat *q_correct, long samples,
+                         uint64_t seed)
+{
+    tb_printf(tb, "# units: in\n");
+    if (q_correct)
+        tb_printf(tb, "# q_correct: %.17g,%.17g,%.17g,%.17g\n", q_correct->w, q_correct->x, q_correct->y,
+                  q_correct->z);
+    tb_printf(tb, "# scene: %s\n", tcp_scene_name(scene));
+    tb_printf(tb, "# samples: %ld\n", samples);
+    tb_printf(tb, "# seed: %" PRIu64 "\n", seed);
+}
+
+static int cmd_grid(int argc, char **argv)
+{
+    sim_args a;
+    int rc = parse_args(argc, argv, 1, &a);
+    if (rc)
+        return rc < 0 ? 0 : rc;
+    tcp_scene *scene;
+    if (load_scene(a.scene, &scene) != 0)
+        return 1;
+    int dim[3];
+    double spacing;
+    tc_vec3 origin;
+    tcp_scene_grid(scene, dim, &spacing, &origin);
+    if (a.have_dim)
+        memcpy(dim, a.dim, sizeof dim);
+    if (a.have_spacing)
+        spacing = a.spacing;
+    uint64_t seed = a.have_seed ? a.seed : tcp_scene_default_seed(scene);
+    tcp_scene_seed(scene, seed);
+    tc_quat qc = tcp_scene_q_correct(scene);
+
+    textbuf tb = {0};
+    write_header(&tb, scene, &qc, a.samples, seed);
+    tb_printf(&tb, "i,j,k,x_correct,y_correct,z_correct,x,y,z,qw,qx,qy,qz\n");
+    int status = 0;
+    for (int k = 0; k < dim[2] && !status; k++)
+        for (int j = 0; j < dim[1] && !status; j++)
+            for (int i = 0; i < dim[0] && !status; i++) {
+                tc_pose nominal = {tc_v3_add(origin, tc_v3(i * spacing, j * spacing, k * spacing)), qc};
+                tc_pose actual, rep;
+                tcp_scene_jitter(scene, &nominal, &actual);
+                int mrc = tcp_scene_acquire(scene, &actual, (int)a.samples, &rep);
+                if (mrc != TC_OK) {
+                    fprintf(stderr, "tcal-sim: grid point %d,%d,%d (%g, %g, %g): cannot be measured: %s\n", i, j,
+                            k, nominal.p.x, nominal.p.y, nominal.p.z, tc_strerror(mrc));
+                    status = 1;
+                    break;
+                }
+                tb_printf(&tb, "%d,%d,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", i, j, k,
+                          nominal.p.x, nominal.p.y, nominal.p.z, rep.p.x, rep.p.y, rep.p.z, rep.q.w, rep.q.x, rep.q.y,
+                          rep.q.z);
+            }
+    if (!status)
+        status = emit(&tb, a.out);
+    free(tb.buf);
+    tcp_scene_destroy(scene);
+    return status;
+}
+
+/* Uniformly random orientation: a normalized 4-D Gaussian. */
+static tc_quat random_quat(tcp_rng *rng)
+{
+    for (;;) {
+        tc_quat q = tc_q(tcp_rng_normal(rng), tcp_rng_normal(rng), tcp_rng_normal(rng), tcp_rng_normal(rng));
+        if (tc_q_norm(q) > 1e-6)
+            return tc_q_normalize(q);
+    }
+}
+
+static int cmd_test(int argc, char **argv)
+{
+    sim_args a;
+    int rc = parse_args(argc, argv, 0, &a);
+    if (rc)
+        return rc < 0 ? 0 : rc;
+    tcp_scene *scene;
+    if (load_scene(a.scene, &scene) != 0)
+        return 1;
+    int dim[3];
+    double spacing;
+    tc_vec3 origin;
+    tcp_scene_grid(scene, dim, &spacing, &origin);
+    uint64_t seed = a.have_seed ? a.seed : tcp_scene_default_seed(scene);
+    tcp_scene_seed(scene, seed);
+    tcp_rng prng;
+    tcp_rng_init(&prng, seed ^ POINT_STREAM);
+    tc_vec3 extent = tc_v3_scale(tc_v3(dim[0] - 1, dim[1] - 1, dim[2] - 1), spacing);
+
+    textbuf tb = {0};
+    write_header(&tb, scene, NULL, a.samples, seed);
+    tb_printf(&tb, "x_correct,y_correct,z_correct,qw_correct,qx_correct,qy_correct,qz_correct,x,y,z,qw,qx,qy,qz\n");
+    int status = 0;
+    for (long n = 0; n < a.points; n++) {
+        tc_pose nominal;
+        nominal.p = tc_v3(origin.x + extent.x * tcp_rng_uniform(&prng), origin.y + extent.y * tcp_rng_uniform(&prng),
+                          origin.z + extent.z * tcp_rng_uniform(&prng));
+        nominal.q = random_quat(&prng);
+        tc_pose actual, rep;
+        tcp_scene_jitter(scene, &nominal, &actual);
+        int mrc = tcp_scene_acquire(scene, &actual, (int)a.samples, &rep);
+        if (mrc != TC_OK) {
+            fprintf(stderr, "tcal-sim: test point %ld (%g, %g, %g): cannot be measured: %s\n", n + 1, nominal.p.x,
+                    nominal.p.y, nominal.p.z, tc_strerror(mrc));
+            status = 1;
+            break;
+        }
+        tb_printf(&tb, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n",
+                  nominal.p.x, nominal.p.y, nominal.p.z, nominal.q.w, nominal.q.x, nominal.q.y, nominal.q.z, rep.p.x,
+                  rep.p.y, rep.p.z, rep.q.w, rep.q.x, rep.q.y, rep.q.z);
+    }
+    if (!status)
+        status = emit(&tb, a.out);
+    free(tb.buf);
+    tcp_scene_destroy(scene);
+    return status;
+}
+
+static int cmd_scenes(int argc, char **argv)
+{
+    if (argc > 1)
+        return usage_error("scenes: unexpected argument '%s'", argv[1]);
+    for (const char *const *n = tcp_scene_builtin_names(); *n; n++)
+        printf("%s\n", *n);
+    return fflush(stdout) == 0 ? 0 : 1;
+}
+
+static int cmd_show(int argc, char **argv)
+{
+    if (argc == 2 && (strcmp(argv[1], "-h") == 0 || strcmp(argv[1], "--help") == 0)) {
+        fputs(usage_text, stdout);
+        return 0;
+    }
+    if (argc != 2)
+        return usage_error("show: expected exactly one SCENE");
+    tcp_scene *scene;
+    if (load_scene(argv[1], &scene) != 0)
+        return 1;
+    int n = tcp_scene_format(scene, NULL, 0);
+    char *buf = n >= 0 ? malloc((size_t)n + 1) : NULL;
+    int status = 1;
+    if (buf && tcp_scene_format(scene, buf, (size_t)n + 1) == n) {
+        textbuf tb = {buf, (size_t)n, (size_t)n + 1, 0};
+        status = emit(&tb, NULL);
+    } else {
+        fprintf(stderr, "tcal-sim: cannot format the scene\n");
+    }
+    free(buf);
+    tcp_scene_destroy(scene);
+    return status;
+}
+
+int main(int argc, char **argv)
+{
+    if (argc < 2)
+        return usage_error("expected a command: grid, test, scenes, show or serve");
+    const char *cmd = argv[1];
+    if (strcmp(cmd, "-h") == 0 || strcmp(cmd, "--help") == 0 || strcmp(cmd, "help") == 0) {
+        fputs(usage_text, stdout);
+        return 0;
+    }
+    if (strcmp(cmd, "grid") == 0)
+        return cmd_grid(argc - 1, argv + 1);
+    if (strcmp(cmd, "test") == 0)
+        return cmd_test(argc - 1, argv + 1);
+    if (strcmp(cmd, "scenes") == 0)
+        return cmd_scenes(argc - 1, argv + 1);
+    if (strcmp(cmd, "show") == 0)
+        return cmd_show(argc - 1, argv + 1);
+    if (strcmp(cmd, "serve") == 0)
+        return tcsim_serve_main(argc - 1, argv + 1);
+    return usage_error("unknown command '%s'", cmd);
+}
