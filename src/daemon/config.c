@@ -232,6 +232,10 @@ static int spec_option(tcd_device_spec *dev, const char *opt, char *err, size_t 
         dev->range = 144;
         return 0;
     }
+    if (strcmp(key, "fast") == 0 && serial && !val) {
+        dev->fast_startup = 1;
+        return 0;
+    }
     if (strcmp(key, "hemisphere") == 0 && dev->kind == TCD_DEV_FLOCK) {
         static const char *const hem[] = {"+x", "-x", "+y", "-y", "+z", "-z"};
         for (int i = 0; val && i < 6; i++)
@@ -271,8 +275,8 @@ static int spec_option(tcd_device_spec *dev, const char *opt, char *err, size_t 
         }
         return 0;
     }
-    static const char *const expect[] = {"sensors, rate", "baud, sensors, ert, hemisphere, range, transport",
-                                         "baud, stations, transport"};
+    static const char *const expect[] = {"sensors, rate", "baud, sensors, ert, hemisphere, range, transport, fast",
+                                         "baud, stations, transport, fast"};
     snprintf(err, errlen, "unknown option '%s'; expected one of %s", key, expect[dev->kind]);
     return -1;
 }
@@ -353,7 +357,9 @@ void tcd_device_spec_format(const tcd_device_spec *dev, char *buf, size_t len)
         return;
     }
     if (n > 0 && (size_t)n < len && dev->baud)
-        snprintf(buf + n, len - (size_t)n, ",baud=%d", dev->baud);
+        n += snprintf(buf + n, len - (size_t)n, ",baud=%d", dev->baud);
+    if (n > 0 && (size_t)n < len && dev->fast_startup)
+        snprintf(buf + n, len - (size_t)n, ",fast");
 }
 
 /* ---- the key table ---------------------------------------------------------------- */

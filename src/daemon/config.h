@@ -29,6 +29,7 @@ typedef struct {
     int range;                /* flock position range in inches: 36, 72, 144 */
     double rate;              /* sim: poses per second per sensor */
     int transport;            /* enum tcd_transport_kind */
+    int fast_startup;         /* serial: millisecond start-up waits (emulators, tests) */
 } tcd_device_spec;
 
 /* An IPv4 network, a.b.c.d/len (host byte order). */

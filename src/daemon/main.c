@@ -1,15 +1,217 @@
-/* main — trackcald: argument parsing, configuration, start-up. */
+/* main — trackcald: command line, configuration, start-up, exit. */
 #include "daemon/config.h"
+#include "daemon/loop.h"
 #include "daemon/log.h"
 
+#include <errno.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
+
+#define DEFAULT_CONFIG "/etc/trackcald.conf"
+
+static void usage(FILE *f)
+{
+    fprintf(f,
+            "usage: trackcald [options]\n"
+            "  --config FILE        configuration file (default " DEFAULT_CONFIG ")\n"
+            "  --check-config       parse the configuration, report, exit 0/1\n"
+            "  --foreground         stay in the foreground (the default; for systemd and tests)\n"
+            "  --device SPEC        flock:PATH[,...] | fastrak:PATH[,...] | sim:SCENE[,...]\n"
+            "  --calibration FILE   calibration blob (none: publish raw at level 0)\n"
+            "  --level 0..3         highest correction level\n"
+            "  --solver NAME        newton | simplex (level-3 inverse)\n"
+            "  --unix PATH|none     Unix socket (default /run/trackcald/trackcald.sock)\n"
+            "  --udp HOST:PORT|none UDP subscription endpoint (default 127.0.0.1:3884)\n"
+            "  --watchdog SEC       reopen the device after SEC seconds without data\n"
+            "  --log-level LEVEL    error | warning | notice | info | debug\n"
+            "  --version            print the version and exit\n");
+}
+
+/* Read a file; a missing default config is not an error (built-in defaults apply). */
+static int load_config_file(const char *path, int explicit_path, tcd_config *cfg, char *err, size_t errlen)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        if (!explicit_path && errno == ENOENT)
+            return 0;
+        snprintf(err, errlen, "%s: %s", path, strerror(errno));
+        return -1;
+    }
+    size_t cap = 1 << 20, len = 0;
+    char *text = malloc(cap);
+    if (!text) {
+        fclose(f);
+        snprintf(err, errlen, "out of memory");
+        return -1;
+    }
+    len = fread(text, 1, cap, f);
+    int too_big = len == cap;
+    fclose(f);
+    if (too_big) {
+        free(text);
+        snprintf(err, errlen, "%s: larger than 1 MiB", path);
+        return -1;
+    }
+    int rc = tcd_config_parse(text, len, path, cfg, err, errlen);
+    free(text);
+    return rc;
+}
+
+struct override {
+    const char *device, *calibration, *level, *solver, *unix_path, *udp, *watchdog, *log_level;
+};
+
+static int apply_overrides(const struct override *o, tcd_config *cfg, char *err, size_t errlen)
+{
+    char why[300];
+    if (o->device && tcd_device_spec_parse(o->device, &cfg->device, why, sizeof why) < 0) {
+        snprintf(err, errlen, "--device: %s", why);
+        return -1;
+    }
+    if (o->calibration)
+        snprintf(cfg->calibration, sizeof cfg->calibration, "%s", strcmp(o->calibration, "none") ? o->calibration : "");
+    if (o->level) {
+        char *end;
+        long v = strtol(o->level, &end, 10);
+        if (*end || end == o->level || v < 0 || v > 3) {
+            snprintf(err, errlen, "--level: expected 0..3, got '%s'", o->level);
+            return -1;
+        }
+        cfg->level = (int)v;
+    }
+    if (o->solver) {
+        int s = tcd_parse_solver(o->solver);
+        if (s < 0) {
+            snprintf(err, errlen, "--solver: expected newton or simplex, got '%s'", o->solver);
+            return -1;
+        }
+        cfg->solver = s;
+    }
+    if (o->unix_path) {
+        if (strlen(o->unix_path) >= sizeof cfg->unix_path) {
+            snprintf(err, errlen, "--unix: path too long");
+            return -1;
+        }
+        snprintf(cfg->unix_path, sizeof cfg->unix_path, "%s", strcmp(o->unix_path, "none") ? o->unix_path : "");
+    }
+    if (o->udp && tcd_parse_hostport(o->udp, cfg->udp_host, sizeof cfg->udp_host, &cfg->udp_port, why, sizeof why) < 0) {
+        snprintf(err, errlen, "--udp: %s", why);
+        return -1;
+    }
+    if (o->watchdog) {
+        char *end;
+        double v = strtod(o->watchdog, &end);
+        if (*end || end == o->watchdog || !(v >= 0.1 && v <= 60)) {
+            snprintf(err, errlen, "--watchdog: expected 0.1..60 seconds, got '%s'", o->watchdog);
+            return -1;
+        }
+        cfg->watchdog = v;
+    }
+    if (o->log_level) {
+        int l = tcd_parse_log_level(o->log_level);
+        if (l < 0) {
+            snprintf(err, errlen, "--log-level: expected error, warning, notice, info or debug, got '%s'", o->log_level);
+            return -1;
+        }
+        cfg->log_level = l;
+    }
+    if (tcd_config_validate(cfg, why, sizeof why) < 0) {
+        snprintf(err, errlen, "%s", why);
+        return -1;
+    }
+    return 0;
+}
 
 int main(int argc, char **argv)
 {
-    (void)argc;
-    (void)argv;
-    tcd_log_init(TCD_LOG_INFO, 0);
-    tcd_err("not yet implemented");
-    return 1;
+    const char *config_path = DEFAULT_CONFIG;
+    int explicit_config = 0, check_only = 0;
+    struct override o;
+    memset(&o, 0, sizeof o);
+    /* Both "--opt VALUE" and "--opt=VALUE". */
+    const struct { const char *name; const char **dst; } valued[] = {
+        {"--config", NULL},           {"--device", &o.device},   {"--calibration", &o.calibration},
+        {"--level", &o.level},        {"--solver", &o.solver},   {"--unix", &o.unix_path},
+        {"--udp", &o.udp},            {"--watchdog", &o.watchdog}, {"--log-level", &o.log_level},
+    };
+    for (int i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
+            usage(stdout);
+            return 0;
+        }
+        if (strcmp(a, "--version") == 0) {
+            printf("%s\n", TCD_VERSION);
+            return 0;
+        }
+        if (strcmp(a, "--check-config") == 0) {
+            check_only = 1;
+            continue;
+        }
+        if (strcmp(a, "--foreground") == 0 || strcmp(a, "-f") == 0)
+            continue; /* trackcald never forks: systemd Type=notify and tests want it so */
+        int matched = 0;
+        for (size_t k = 0; k < sizeof valued / sizeof valued[0]; k++) {
+            size_t nl = strlen(valued[k].name);
+            const char *val = NULL;
+            if (strcmp(a, valued[k].name) == 0) {
+                if (i + 1 >= argc) {
+                    fprintf(stderr, "trackcald: %s needs a value\n", a);
+                    return 2;
+                }
+                val = argv[++i];
+            } else if (strncmp(a, valued[k].name, nl) == 0 && a[nl] == '=') {
+                val = a + nl + 1;
+            } else {
+                continue;
+            }
+            if (valued[k].dst)
+                *valued[k].dst = val;
+            else {
+                config_path = val;
+                explicit_config = 1;
+            }
+            matched = 1;
+            break;
+        }
+        if (!matched) {
+            fprintf(stderr, "trackcald: unknown option '%s'\n", a);
+            usage(stderr);
+            return 2;
+        }
+    }
+
+    /* Under systemd stderr goes to the journal: use <N> prefixes instead of names. */
+    int sd = getenv("JOURNAL_STREAM") != NULL || getenv("NOTIFY_SOCKET") != NULL;
+    tcd_daemon d;
+    memset(&d, 0, sizeof d);
+    tcd_config_defaults(&d.cfg);
+    char err[512];
+    if (load_config_file(config_path, explicit_config, &d.cfg, err, sizeof err) < 0 ||
+        apply_overrides(&o, &d.cfg, err, sizeof err) < 0) {
+        fprintf(stderr, "trackcald: %s\n", err);
+        if (check_only)
+            fprintf(stderr, "trackcald: configuration invalid\n");
+        return 1;
+    }
+    if (check_only) {
+        char dev[300];
+        tcd_device_spec_format(&d.cfg.device, dev, sizeof dev);
+        printf("%s: OK\n  device %s\n  calibration %s, level %d\n  unix %s\n  udp %s%s%d\n", config_path, dev,
+               d.cfg.calibration[0] ? d.cfg.calibration : "none", d.cfg.level,
+               d.cfg.unix_path[0] ? d.cfg.unix_path : "none", d.cfg.udp_host[0] ? d.cfg.udp_host : "none",
+               d.cfg.udp_host[0] ? ":" : "", d.cfg.udp_host[0] ? d.cfg.udp_port : 0);
+        return 0;
+    }
+    tcd_log_init(d.cfg.log_level, sd);
+    d.under_systemd = sd;
+    int rc = 1;
+    if (tcd_daemon_init(&d) == 0)
+        rc = tcd_daemon_run(&d);
+    tcd_daemon_fini(&d);
+    if (rc == 0)
+        tcd_notice("stopped");
+    return rc;
 }

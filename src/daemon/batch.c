@@ -1,0 +1,52 @@
+/* batch — encode a frame once, fan it out by copy. */
+#include "daemon/batch.h"
+
+#include <string.h>
+
+int tcd_batch_encode(tcd_batch *b, const tcw_pose *poses, int n)
+{
+    if (n < 0 || n > TCD_BATCH_MAX)
+        return TCW_ERR_ARG;
+    b->n = 0;
+    for (int v = 0; v < 2; v++) {
+        size_t used = 0;
+        b->off[v][0] = 0;
+        for (int i = 0; i < n; i++) {
+            tcw_msg m;
+            tcw_msg_init(&m, TCW_POSE, 0);
+            m.u.pose = poses[i];
+            if (v == TCD_BATCH_PLAIN)
+                m.u.pose.flags &= (uint16_t)~TCW_PF_RAW;
+            if (i == n - 1)
+                m.u.pose.flags |= TCW_PF_FRAME_END;
+            else
+                m.u.pose.flags &= (uint16_t)~TCW_PF_FRAME_END;
+            size_t len;
+            int rc = tcw_encode(&m, b->buf[v] + used, sizeof b->buf[v] - used, &len);
+            if (rc != TCW_OK)
+                return rc;
+            used += len;
+            b->off[v][i + 1] = used;
+        }
+    }
+    b->n = n;
+    return TCW_OK;
+}
+
+size_t tcd_batch_bytes(const tcd_batch *b, int v, int first, int count)
+{
+    return b->off[v][first + count] - b->off[v][first];
+}
+
+size_t tcd_batch_copy(const tcd_batch *b, int v, int first, int count, uint8_t *dst, size_t cap,
+                      uint32_t *seq)
+{
+    size_t len = tcd_batch_bytes(b, v, first, count);
+    if (len > cap)
+        return 0;
+    const uint8_t *src = b->buf[v] + b->off[v][first];
+    memcpy(dst, src, len);
+    for (int i = first; i < first + count; i++)
+        tcd_put_be32(dst + (b->off[v][i] - b->off[v][first]) + 8, (*seq)++);
+    return len;
+}

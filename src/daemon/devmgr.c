@@ -1,0 +1,445 @@
+/* devmgr — device manager: transport + lexer + start-up SM + watchdog + reopen back-off. */
+#include "daemon/devmgr.h"
+
+#include "daemon/batch.h"
+#include "daemon/devport.h"
+#include "daemon/log.h"
+#include "daemon/simdev.h"
+#include "devices/fastrak.h"
+#include "devices/flock.h"
+
+#include <errno.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#define READ_CHUNK 4096
+#define MAX_RECS 128
+
+struct tcd_devmgr {
+    tcd_device_spec spec;
+    int64_t watchdog_ns, backoff_min_ns, backoff_max_ns, backoff_ns;
+    int state;                 /* enum tcw_device_state */
+    char text[TCW_TEXT_STR_MAX + 1];
+    int logged_state;          /* what was last logged, to log each transition once */
+    char logged_text[TCW_TEXT_STR_MAX + 1];
+    char desc[TCW_NAME_STR_MAX + 1];
+    int failing;               /* in a failure episode: retries log at debug level only */
+    unsigned attempts;         /* reopen attempts in this episode */
+
+    tcd_simdev *sim;
+
+    int fd;
+    int64_t reopen_at;
+    int64_t last_record_ns;
+    int64_t step_at;           /* start-up: next step call */
+    int no_rts;
+    tcd_flock_cfg fcfg;
+    tcd_flock_timing ftim;
+    tcd_flock_lexer flx;
+    tcd_flock_startup fsm;
+    tcd_fastrak_cfg kcfg;
+    tcd_fastrak_timing ktim;
+    tcd_fastrak_lexer klx;
+    tcd_fastrak_startup ksm;
+
+    /* stats that survive reopen (sim has no lexer) */
+    uint64_t sim_records;
+    int64_t rate_t0;
+    uint64_t rate_n0;
+    double rate_hz;
+};
+
+static const char *state_name(int s) { return tcw_device_state_name((uint8_t)s); }
+
+/* Enter a state; log only if state or detail changed since the last log line. */
+static void set_state(tcd_devmgr *dm, int state, int level, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+static void set_state(tcd_devmgr *dm, int state, int level, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(dm->text, sizeof dm->text, fmt, ap);
+    va_end(ap);
+    dm->state = state;
+    if (dm->failing)
+        level = TCD_LOG_DEBUG;
+    if (dm->logged_state != state || strcmp(dm->logged_text, dm->text) != 0) {
+        tcd_log(level, "device %s: %s: %s", dm->desc, state_name(state), dm->text);
+        dm->logged_state = state;
+        snprintf(dm->logged_text, sizeof dm->logged_text, "%s", dm->text);
+    }
+}
+
+static uint64_t records_ok(const tcd_devmgr *dm)
+{
+    switch (dm->spec.kind) {
+    case TCD_DEV_FLOCK: return dm->flx.stats.records_ok;
+    case TCD_DEV_FASTRAK: return dm->klx.stats.records_ok;
+    default: return dm->sim_records;
+    }
+}
+
+int tcd_devmgr_create(const tcd_config *cfg, tcd_devmgr **out_dm, char *err, size_t errlen)
+{
+    tcd_devmgr *dm = calloc(1, sizeof *dm);
+    if (!dm) {
+        snprintf(err, errlen, "out of memory");
+        return -1;
+    }
+    dm->spec = cfg->device;
+    dm->fd = -1;
+    dm->watchdog_ns = (int64_t)(cfg->watchdog * 1e9);
+    dm->backoff_min_ns = (int64_t)(cfg->reopen_min * 1e9);
+    dm->backoff_max_ns = (int64_t)(cfg->reopen_max * 1e9);
+    dm->backoff_ns = dm->backoff_min_ns;
+    dm->logged_state = -1;
+    dm->state = TCW_DEV_STARTING;
+    static const char *const kinds[] = {"sim", "flock", "fastrak"};
+    snprintf(dm->desc, sizeof dm->desc, "%s %.50s", kinds[dm->spec.kind], dm->spec.path);
+
+    char why[160];
+    switch (dm->spec.kind) {
+    case TCD_DEV_SIM:
+        if (tcd_simdev_create(&dm->spec, &dm->sim, why, sizeof why) != TC_OK) {
+            snprintf(err, errlen, "sim:%s: %s", dm->spec.path, why);
+            free(dm);
+            return -1;
+        }
+        break;
+    case TCD_DEV_FLOCK:
+        tcd_flock_cfg_default(&dm->fcfg);
+        dm->fcfg.nbirds = dm->spec.sensors > 0 ? dm->spec.sensors : 1;
+        dm->fcfg.erc = dm->spec.ert;
+        dm->fcfg.group = dm->fcfg.nbirds > 1 || dm->fcfg.erc;
+        dm->fcfg.range_in = dm->spec.range ? dm->spec.range : 36;
+        dm->fcfg.hemisphere = dm->spec.hemisphere; /* same order as the 'L' table */
+        if (dm->spec.fast_startup)
+            tcd_flock_timing_fast(&dm->ftim);
+        else
+            tcd_flock_timing_default(&dm->ftim);
+        if (tcd_flock_lexer_init(&dm->flx, &dm->fcfg) != TC_OK) {
+            tcd_flock_cfg_check(&dm->fcfg, why, sizeof why);
+            snprintf(err, errlen, "flock: %s", why);
+            free(dm);
+            return -1;
+        }
+        break;
+    case TCD_DEV_FASTRAK:
+        tcd_fastrak_cfg_default(&dm->kcfg);
+        dm->kcfg.nstations = dm->spec.sensors > 0 ? dm->spec.sensors : 1;
+        if (dm->spec.fast_startup)
+            tcd_fastrak_timing_fast(&dm->ktim);
+        else
+            tcd_fastrak_timing_default(&dm->ktim);
+        if (tcd_fastrak_lexer_init(&dm->klx, &dm->kcfg) != TC_OK) {
+            tcd_fastrak_cfg_check(&dm->kcfg, why, sizeof why);
+            snprintf(err, errlen, "fastrak: %s", why);
+            free(dm);
+            return -1;
+        }
+        break;
+    default:
+        snprintf(err, errlen, "unknown device kind");
+        free(dm);
+        return -1;
+    }
+    *out_dm = dm;
+    return 0;
+}
+
+static void close_port(tcd_devmgr *dm)
+{
+    if (dm->fd >= 0)
+        tcd_devport_close(dm->fd);
+    dm->fd = -1;
+}
+
+static void schedule_reopen(tcd_devmgr *dm, int64_t now_ns)
+{
+    close_port(dm);
+    dm->failing = 1;
+    dm->attempts++;
+    dm->reopen_at = now_ns + dm->backoff_ns;
+    dm->backoff_ns *= 2;
+    if (dm->backoff_ns > dm->backoff_max_ns)
+        dm->backoff_ns = dm->backoff_max_ns;
+}
+
+void tcd_devmgr_destroy(tcd_devmgr *dm)
+{
+    if (!dm)
+        return;
+    if (dm->fd >= 0 && dm->state == TCW_DEV_STREAMING) {
+        uint8_t bye[2];
+        size_t n = dm->spec.kind == TCD_DEV_FLOCK ? tcd_flock_shutdown_bytes(bye) : tcd_fastrak_shutdown_bytes(bye);
+        if (write(dm->fd, bye, n) < 0)
+            tcd_debug("device %s: shutdown bytes not sent: %s", dm->desc, strerror(errno));
+    }
+    close_port(dm);
+    tcd_simdev_destroy(dm->sim);
+    free(dm);
+}
+
+/* Execute what the start-up machine asked for. */
+static int do_action(tcd_devmgr *dm, const tcd_action *a)
+{
+    if (a->rts != TCD_RTS_KEEP && !dm->no_rts && tcd_devport_set_rts(dm->fd, a->rts) < 0) {
+        /* No modem control (a pty): not an error, the machine skips the RTS waits. */
+        dm->no_rts = 1;
+        if (dm->spec.kind == TCD_DEV_FLOCK)
+            tcd_flock_startup_no_rts(&dm->fsm);
+        tcd_debug("device %s: no RTS control on this port", dm->desc);
+    }
+    if (a->flush_input)
+        tcd_devport_flush_input(dm->fd);
+    size_t off = 0;
+    while (off < a->tx_len) {
+        ssize_t w = write(dm->fd, a->tx + off, a->tx_len - off);
+        if (w < 0 && errno == EINTR)
+            continue;
+        if (w <= 0)
+            return -1; /* a 64-byte command that does not fit an idle port: treat as hang-up */
+        off += (size_t)w;
+    }
+    return 0;
+}
+
+static void startup_step(tcd_devmgr *dm, int64_t now_ns, const uint8_t *rx, size_t rxlen)
+{
+    for (int guard = 0; guard < 32 && dm->fd >= 0 && dm->state == TCW_DEV_STARTING; guard++) {
+        tcd_action a;
+        memset(&a, 0, sizeof a);
+        int rc = dm->spec.kind == TCD_DEV_FLOCK ? tcd_flock_startup_step(&dm->fsm, now_ns, rx, rxlen, &a)
+                                                 : tcd_fastrak_startup_step(&dm->ksm, now_ns, rx, rxlen, &a);
+        rx = NULL;
+        rxlen = 0;
+        if (rc == TCD_STEP_FAILED || rc == TCD_STEP_ERR_ARG || a.failed) {
+            set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "start-up failed: %s; retrying",
+                      a.msg[0] ? a.msg : "no reason given");
+            schedule_reopen(dm, now_ns);
+            return;
+        }
+        if (do_action(dm, &a) < 0) {
+            set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "write failed during start-up: %s",
+                      strerror(errno));
+            schedule_reopen(dm, now_ns);
+            return;
+        }
+        if (a.msg[0])
+            tcd_debug("device %s: %s", dm->desc, a.msg);
+        if (rc == TCD_STEP_DONE || a.done) {
+            if (dm->spec.kind == TCD_DEV_FLOCK)
+                tcd_flock_lexer_reset(&dm->flx);
+            else
+                tcd_fastrak_lexer_reset(&dm->klx);
+            dm->last_record_ns = now_ns;
+            set_state(dm, TCW_DEV_STREAMING, TCD_LOG_NOTICE, "start-up complete, waiting for records");
+            return;
+        }
+        dm->step_at = a.deadline_ns;
+        if (a.deadline_ns > now_ns)
+            return;
+    }
+}
+
+static void open_port(tcd_devmgr *dm, int64_t now_ns)
+{
+    char why[200];
+    dm->fd = tcd_devport_open(dm->spec.path, dm->spec.baud, why, sizeof why);
+    if (dm->fd < 0) {
+        set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "cannot open: %s; retrying", why);
+        schedule_reopen(dm, now_ns);
+        return;
+    }
+    dm->no_rts = 0;
+    int rc = dm->spec.kind == TCD_DEV_FLOCK ? tcd_flock_startup_init(&dm->fsm, &dm->fcfg, &dm->ftim)
+                                             : tcd_fastrak_startup_init(&dm->ksm, &dm->kcfg, &dm->ktim);
+    if (rc != TC_OK) {
+        set_state(dm, TCW_DEV_FAILED, TCD_LOG_ERR, "start-up configuration rejected");
+        schedule_reopen(dm, now_ns);
+        return;
+    }
+    set_state(dm, TCW_DEV_STARTING, TCD_LOG_INFO, "port open, running start-up%s",
+              dm->spec.fast_startup ? " (fast timing)" : "");
+    dm->step_at = now_ns;
+    startup_step(dm, now_ns, NULL, 0);
+}
+
+void tcd_devmgr_start(tcd_devmgr *dm, int64_t now_ns)
+{
+    dm->rate_t0 = now_ns;
+    if (dm->sim) {
+        tcd_simdev_start(dm->sim, now_ns);
+        set_state(dm, TCW_DEV_STREAMING, TCD_LOG_NOTICE, "simulated device streaming");
+        return;
+    }
+    open_port(dm, now_ns);
+}
+
+int tcd_devmgr_pollfd(const tcd_devmgr *dm, struct pollfd *pfd)
+{
+    if (dm->fd < 0)
+        return 0;
+    pfd->fd = dm->fd;
+    pfd->events = POLLIN;
+    pfd->revents = 0;
+    return 1;
+}
+
+int64_t tcd_devmgr_deadline(const tcd_devmgr *dm)
+{
+    int64_t rate_at = dm->rate_t0 + 1000000000;
+    int64_t t;
+    if (dm->sim)
+        t = tcd_simdev_deadline(dm->sim);
+    else if (dm->fd < 0)
+        t = dm->reopen_at;
+    else if (dm->state == TCW_DEV_STARTING)
+        t = dm->step_at;
+    else
+        t = dm->last_record_ns + dm->watchdog_ns;
+    return t < rate_at ? t : rate_at;
+}
+
+/* Group records into frames: a frame ends when a sensor repeats or the batch is full. */
+static void deliver(tcd_devmgr *dm, const tcd_record *recs, size_t n, int64_t now_ns, tcd_frame_fn fn, void *ctx)
+{
+    if (n == 0)
+        return;
+    struct timespec rt;
+    clock_gettime(CLOCK_REALTIME, &rt);
+    int64_t real_ns = (int64_t)rt.tv_sec * 1000000000 + rt.tv_nsec;
+    size_t start = 0;
+    uint32_t seen = 0;
+    for (size_t i = 0; i < n; i++) {
+        uint32_t bit = recs[i].sensor >= 0 && recs[i].sensor < 32 ? 1u << recs[i].sensor : 0;
+        if ((seen & bit) || i - start == TCD_BATCH_MAX) {
+            fn(ctx, recs + start, i - start, now_ns, real_ns);
+            start = i;
+            seen = 0;
+        }
+        seen |= bit;
+    }
+    fn(ctx, recs + start, n - start, now_ns, real_ns);
+}
+
+static void hangup(tcd_devmgr *dm, int64_t now_ns, const char *why)
+{
+    set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "%s; reopening", why);
+    schedule_reopen(dm, now_ns);
+}
+
+static void read_port(tcd_devmgr *dm, int64_t now_ns, tcd_frame_fn fn, void *ctx)
+{
+    /* Bounded per wake-up so a flooding device cannot starve the rest of the loop. */
+    for (int round = 0; round < 4 && dm->fd >= 0; round++) {
+        uint8_t buf[READ_CHUNK];
+        ssize_t r = read(dm->fd, buf, sizeof buf);
+        if (r < 0 && errno == EINTR)
+            continue;
+        if (r < 0 && (errno == EAGAIN || errno == EWOULDBLOCK))
+            return;
+        if (r < 0) {
+            char why[96];
+            snprintf(why, sizeof why, "read error: %s", strerror(errno));
+            hangup(dm, now_ns, why);
+            return;
+        }
+        if (r == 0) { /* end of file: the other side is gone, not "no data" */
+            hangup(dm, now_ns, "hang-up (end of file)");
+            return;
+        }
+        if (dm->state == TCW_DEV_STARTING) {
+            startup_step(dm, now_ns, buf, (size_t)r);
+            continue;
+        }
+        size_t off = 0;
+        while (off < (size_t)r) {
+            tcd_record recs[MAX_RECS];
+            size_t nrec = 0;
+            off += dm->spec.kind == TCD_DEV_FLOCK
+                       ? tcd_flock_feed(&dm->flx, buf + off, (size_t)r - off, recs, MAX_RECS, &nrec)
+                       : tcd_fastrak_feed(&dm->klx, buf + off, (size_t)r - off, recs, MAX_RECS, &nrec);
+            if (nrec > 0) {
+                dm->last_record_ns = now_ns;
+                dm->backoff_ns = dm->backoff_min_ns; /* a working device resets the back-off */
+                if (dm->failing) {
+                    dm->failing = 0;
+                    set_state(dm, TCW_DEV_STREAMING, TCD_LOG_NOTICE, "streaming again after %u reopen%s",
+                              dm->attempts, dm->attempts == 1 ? "" : "s");
+                    dm->attempts = 0;
+                }
+                if (dm->state != TCW_DEV_STREAMING || strncmp(dm->text, "streaming", 9) != 0)
+                    set_state(dm, TCW_DEV_STREAMING, TCD_LOG_NOTICE, "streaming");
+                deliver(dm, recs, nrec, now_ns, fn, ctx);
+            }
+        }
+        if ((size_t)r < sizeof buf)
+            return;
+    }
+}
+
+void tcd_devmgr_service(tcd_devmgr *dm, short revents, int64_t now_ns, tcd_frame_fn fn, void *ctx)
+{
+    if (now_ns - dm->rate_t0 >= 1000000000) {
+        uint64_t n = records_ok(dm);
+        dm->rate_hz = (double)(n - dm->rate_n0) * 1e9 / (double)(now_ns - dm->rate_t0);
+        dm->rate_n0 = n;
+        dm->rate_t0 = now_ns;
+    }
+    if (dm->sim) {
+        tcd_record recs[TCD_MAX_SENSORS];
+        size_t n = tcd_simdev_poll(dm->sim, now_ns, recs, TCD_MAX_SENSORS);
+        dm->sim_records += n;
+        deliver(dm, recs, n, now_ns, fn, ctx);
+        return;
+    }
+    if (dm->fd < 0) {
+        if (now_ns >= dm->reopen_at)
+            open_port(dm, now_ns);
+        return;
+    }
+    if (revents & POLLIN)
+        read_port(dm, now_ns, fn, ctx);
+    else if (revents & (POLLHUP | POLLERR | POLLNVAL))
+        hangup(dm, now_ns, revents & POLLHUP ? "hang-up" : "port error");
+    if (dm->fd < 0)
+        return;
+    if (dm->state == TCW_DEV_STARTING && now_ns >= dm->step_at)
+        startup_step(dm, now_ns, NULL, 0);
+    else if (dm->state == TCW_DEV_STREAMING && now_ns - dm->last_record_ns >= dm->watchdog_ns) {
+        char why[64];
+        snprintf(why, sizeof why, "no data for %.1f s (watchdog)", (double)dm->watchdog_ns * 1e-9);
+        set_state(dm, TCW_DEV_STALLED, TCD_LOG_WARNING, "%s", why);
+        hangup(dm, now_ns, why);
+    }
+}
+
+int tcd_devmgr_state(const tcd_devmgr *dm) { return dm->state; }
+
+void tcd_devmgr_status(const tcd_devmgr *dm, tcw_status_msg *st)
+{
+    st->state = (uint8_t)dm->state;
+    st->nsensors = (uint16_t)(dm->spec.sensors > 0 ? dm->spec.sensors : 1);
+    st->rate_hz = dm->rate_hz >= 0 ? dm->rate_hz : 0;
+    st->records_ok = records_ok(dm);
+    if (dm->spec.kind == TCD_DEV_FLOCK) {
+        st->records_dropped = 0;
+        for (int i = 0; i < TCD_FLOCK_BAD_COUNT; i++)
+            st->records_dropped += dm->flx.stats.records_bad[i];
+        st->bytes_dropped = dm->flx.stats.bytes_dropped;
+        st->resyncs = dm->flx.stats.resyncs;
+    } else if (dm->spec.kind == TCD_DEV_FASTRAK) {
+        st->records_dropped = 0;
+        for (int i = 0; i < TCD_FASTRAK_BAD_COUNT; i++)
+            st->records_dropped += dm->klx.stats.records_bad[i];
+        st->bytes_dropped = dm->klx.stats.bytes_dropped;
+        st->resyncs = dm->klx.stats.resyncs;
+    }
+    snprintf(st->device, sizeof st->device, "%s", dm->desc);
+    snprintf(st->state_text, sizeof st->state_text, "%s", dm->text);
+}

@@ -1,0 +1,313 @@
+/* loop — the daemon object and its poll loop. */
+#include "daemon/loop.h"
+
+#include "core/tcmath.h"
+#include "daemon/devmgr.h"
+#include "daemon/log.h"
+#include "daemon/publish.h"
+
+#include <errno.h>
+#include <math.h>
+#include <poll.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/signalfd.h>
+#include <time.h>
+#include <unistd.h>
+
+int64_t tcd_now_mono(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
+}
+
+int64_t tcd_now_real(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    return (int64_t)ts.tv_sec * 1000000000 + ts.tv_nsec;
+}
+
+void tcd_daemon_status(const tcd_daemon *d, tcw_status_msg *out)
+{
+    memset(out, 0, sizeof *out);
+    if (d->dev)
+        tcd_devmgr_status(d->dev, out);
+    out->level = (uint8_t)tcd_calhold_level(&d->cal);
+    out->calib_id = d->cal.id;
+    out->t_real_ns = tcd_now_real();
+    snprintf(out->units, sizeof out->units, "%s", d->cal.units);
+    snprintf(out->calib_name, sizeof out->calib_name, "%s", d->cal.name);
+    snprintf(out->version, sizeof out->version, "%s", TCD_VERSION);
+}
+
+static void status_notify(tcd_daemon *d)
+{
+    tcw_status_msg st;
+    tcd_daemon_status(d, &st);
+    char buf[256];
+    snprintf(buf, sizeof buf, "STATUS=%s, level %u, calibration %08x, %d client(s), %d UDP subscriber(s)",
+             tcw_device_state_name(st.state), st.level, st.calib_id, tcd_unixpub_nclients(d->unixpub),
+             tcd_udppub_nsubscribers(d->udppub));
+    tcd_notify_send(&d->notify, buf);
+}
+
+int tcd_daemon_reload(tcd_daemon *d, char *err, size_t errlen)
+{
+    uint32_t old = d->cal.id;
+    if (tcd_calhold_reload(&d->cal, err, errlen) < 0) {
+        tcd_err("calibration reload failed, keeping calibration %08x: %s", old, err);
+        return -1;
+    }
+    tcd_notice("calibration reloaded: %s (id %08x -> %08x, level %d)", d->cal.path, old, d->cal.id,
+               tcd_calhold_level(&d->cal));
+    return 0;
+}
+
+/* The per-sample path: records -> apply -> one encoded batch -> every publisher. */
+static void on_frame(void *ctx, const tcd_record *recs, size_t n, int64_t t_mono_ns, int64_t t_real_ns)
+{
+    tcd_daemon *d = ctx;
+    tcw_pose poses[TCD_BATCH_MAX];
+    int np = 0;
+    for (size_t i = 0; i < n && np < TCD_BATCH_MAX; i++) {
+        tc_result res;
+        tcd_calhold_apply(&d->cal, &recs[i].pose, &res);
+        tcw_pose *p = &poses[np];
+        tcw_pose_from_result(p, (uint16_t)(recs[i].sensor + 1), &res, &recs[i].pose);
+        p->frame = d->frame;
+        p->t_device_us = 0;
+        p->t_mono_ns = t_mono_ns;
+        p->t_real_ns = t_real_ns;
+        /* Never publish what the decoder would reject (the lexer checked, the calibration might not). */
+        if (!tc_v3_finite(p->pose.p) || fabs(tc_q_norm(p->pose.q) - 1.0) > TCW_QUAT_TOL)
+            continue;
+        np++;
+    }
+    if (np == 0)
+        return;
+    d->frame++;
+    if (tcd_batch_encode(&d->batch, poses, np) != TCW_OK) {
+        tcd_debug("frame %u: encode failed", d->frame);
+        return;
+    }
+    d->frames_published++;
+    if (d->unixpub)
+        tcd_unixpub_frame(d->unixpub, &d->batch, t_mono_ns);
+    if (d->udppub)
+        tcd_udppub_frame(d->udppub, &d->batch, t_mono_ns);
+}
+
+/* Threads started before main (OpenBLAS starts its workers from a library constructor) do
+ * not block our signals, so the kernel may deliver SIGTERM to one of them, where the default
+ * action would kill us before signalfd saw it. This handler only runs on such a thread and
+ * forwards the signal to the loop's thread, where it is blocked and read from the signalfd. */
+static pthread_t loop_thread;
+
+static void forward_signal(int sig)
+{
+    int saved = errno;
+    pthread_kill(loop_thread, sig);
+    errno = saved;
+}
+
+static int make_signalfd(void)
+{
+    loop_thread = pthread_self();
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = forward_signal;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = SA_RESTART;
+    sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGHUP, &sa, NULL);
+    signal(SIGPIPE, SIG_IGN);
+    sigset_t set;
+    sigemptyset(&set);
+    sigaddset(&set, SIGTERM);
+    sigaddset(&set, SIGINT);
+    sigaddset(&set, SIGHUP);
+    if (pthread_sigmask(SIG_BLOCK, &set, NULL) != 0)
+        return -1;
+    return signalfd(-1, &set, SFD_NONBLOCK | SFD_CLOEXEC);
+}
+
+int tcd_daemon_init(tcd_daemon *d)
+{
+    char err[400];
+    d->sigfd = -1;
+    d->last_state = -1;
+    d->last_level = -1;
+    tcd_notify_init(&d->notify);
+    d->sigfd = make_signalfd();
+    if (d->sigfd < 0) {
+        tcd_err("signalfd: %s", strerror(errno));
+        return -1;
+    }
+    if (tcd_calhold_init(&d->cal, &d->cfg, err, sizeof err) < 0) {
+        /* A calibration that cannot be loaded at start is a configuration error. */
+        tcd_err("calibration: %s", err);
+        return -1;
+    }
+    if (d->cal.calib)
+        tcd_notice("calibration %s loaded (id %08x), level %d", d->cal.path, d->cal.id, tcd_calhold_level(&d->cal));
+    else
+        tcd_notice("no calibration configured: publishing raw poses at level 0");
+    if (tcd_devmgr_create(&d->cfg, &d->dev, err, sizeof err) < 0) {
+        tcd_err("device: %s", err);
+        return -1;
+    }
+    if (d->cfg.unix_path[0]) {
+        if (tcd_unixpub_create(d, &d->unixpub, err, sizeof err) < 0) {
+            tcd_err("unix socket: %s", err);
+            return -1;
+        }
+        tcd_info("listening on %s", d->cfg.unix_path);
+    }
+    if (d->cfg.udp_host[0] || d->cfg.multicast_group[0]) {
+        if (tcd_udppub_create(d, &d->udppub, err, sizeof err) < 0) {
+            tcd_err("%s", err);
+            return -1;
+        }
+        if (d->cfg.udp_host[0])
+            tcd_info("listening on udp %s:%d", d->cfg.udp_host, d->cfg.udp_port);
+        if (d->cfg.multicast_group[0])
+            tcd_info("multicast output to %s:%d", d->cfg.multicast_group, d->cfg.multicast_port);
+    }
+    return 0;
+}
+
+void tcd_daemon_fini(tcd_daemon *d)
+{
+    tcd_unixpub_destroy(d->unixpub);
+    d->unixpub = NULL;
+    tcd_udppub_destroy(d->udppub);
+    d->udppub = NULL;
+    tcd_devmgr_destroy(d->dev);
+    d->dev = NULL;
+    tcd_calhold_fini(&d->cal);
+    if (d->sigfd >= 0)
+        close(d->sigfd);
+    d->sigfd = -1;
+    tcd_notify_fini(&d->notify);
+}
+
+static void handle_signals(tcd_daemon *d)
+{
+    struct signalfd_siginfo si;
+    while (read(d->sigfd, &si, sizeof si) == (ssize_t)sizeof si) {
+        char err[400];
+        switch (si.ssi_signo) {
+        case SIGTERM:
+        case SIGINT:
+            tcd_notice("%s: shutting down", si.ssi_signo == SIGTERM ? "SIGTERM" : "SIGINT");
+            d->running = 0;
+            break;
+        case SIGHUP:
+            tcd_notify_send(&d->notify, "RELOADING=1");
+            tcd_daemon_reload(d, err, sizeof err);
+            tcd_notify_send(&d->notify, "READY=1");
+            break;
+        default:
+            break;
+        }
+    }
+}
+
+/* STATUS when state, level or calibration change, and periodically. */
+static void status_tick(tcd_daemon *d, int64_t now_ns)
+{
+    int state = tcd_devmgr_state(d->dev);
+    int level = tcd_calhold_level(&d->cal);
+    int changed = state != d->last_state || level != d->last_level || d->cal.id != d->last_calib_id;
+    int periodic = now_ns >= d->next_status_ns;
+    if (!changed && !periodic)
+        return;
+    if (changed)
+        status_notify(d);
+    d->last_state = state;
+    d->last_level = level;
+    d->last_calib_id = d->cal.id;
+    if (periodic)
+        d->next_status_ns = now_ns + (int64_t)(d->cfg.status_interval * 1e9);
+    if (d->unixpub)
+        tcd_unixpub_status(d->unixpub, !changed, now_ns);
+    if (d->udppub)
+        tcd_udppub_status(d->udppub, !changed, now_ns);
+}
+
+static int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
+
+int tcd_daemon_run(tcd_daemon *d)
+{
+    int npfd = 3 + tcd_unixpub_max_pollfds(d->unixpub);
+    struct pollfd *pfd = calloc((size_t)npfd, sizeof *pfd);
+    if (!pfd) {
+        tcd_err("out of memory");
+        return 1;
+    }
+    int64_t now = tcd_now_mono();
+    d->running = 1;
+    d->next_status_ns = now;
+    tcd_devmgr_start(d->dev, now);
+    tcd_notify_send(&d->notify, "READY=1");
+    status_notify(d);
+    tcd_notice("started (%s)", TCD_VERSION);
+
+    while (d->running) {
+        now = tcd_now_mono();
+        int64_t deadline = tcd_devmgr_deadline(d->dev);
+        deadline = min64(deadline, d->next_status_ns);
+        deadline = min64(deadline, tcd_notify_deadline(&d->notify));
+        deadline = min64(deadline, tcd_udppub_deadline(d->udppub));
+        int timeout_ms = 0;
+        if (deadline > now) {
+            int64_t ms = (deadline - now + 999999) / 1000000; /* round up: never spin early */
+            timeout_ms = ms > 60000 ? 60000 : (int)ms;
+        }
+
+        int n = 0;
+        int i_sig = n++;
+        pfd[i_sig] = (struct pollfd){.fd = d->sigfd, .events = POLLIN};
+        int i_dev = -1;
+        if (tcd_devmgr_pollfd(d->dev, &pfd[n]))
+            i_dev = n++;
+        int i_udp = -1;
+        if (tcd_udppub_fd(d->udppub) >= 0) {
+            i_udp = n++;
+            pfd[i_udp] = (struct pollfd){.fd = tcd_udppub_fd(d->udppub), .events = POLLIN};
+        }
+        int i_unix = n;
+        int nunix = d->unixpub ? tcd_unixpub_pollfds(d->unixpub, &pfd[n], npfd - n) : 0;
+        n += nunix;
+
+        int rc = poll(pfd, (nfds_t)n, timeout_ms);
+        if (rc < 0 && errno != EINTR) {
+            tcd_err("poll: %s", strerror(errno));
+            break;
+        }
+        now = tcd_now_mono();
+        if (rc > 0 && pfd[i_sig].revents)
+            handle_signals(d);
+        if (!d->running)
+            break;
+        /* Device first: fresh samples go out before we spend time on clients. */
+        tcd_devmgr_service(d->dev, i_dev >= 0 && rc > 0 ? pfd[i_dev].revents : 0, now, on_frame, d);
+        if (i_udp >= 0 && rc > 0 && (pfd[i_udp].revents & POLLIN))
+            tcd_udppub_readable(d->udppub, now);
+        if (d->udppub)
+            tcd_udppub_expire(d->udppub, now);
+        if (nunix && rc > 0)
+            tcd_unixpub_dispatch(d->unixpub, &pfd[i_unix], nunix, now);
+        status_tick(d, now);
+        tcd_notify_tick(&d->notify, now, 1);
+    }
+    tcd_notify_send(&d->notify, "STOPPING=1");
+    free(pfd);
+    return 0;
+}

@@ -1,0 +1,58 @@
+/* loop — the daemon object and its single poll loop.
+ *
+ * Everything runs on one thread: the device, the publishers, signals (signalfd), the
+ * systemd watchdog and all timers (computed poll timeouts). Nothing in the loop sleeps or
+ * blocks on a peer; the only blocking calls are reading the calibration file at start-up
+ * and on reload. */
+#ifndef TCD_LOOP_H
+#define TCD_LOOP_H
+
+#include "daemon/batch.h"
+#include "daemon/calhold.h"
+#include "daemon/config.h"
+#include "daemon/notify.h"
+#include "trackcal/proto.h"
+
+#include <stdint.h>
+
+#define TCD_VERSION "trackcald 0.1.0"
+
+typedef struct tcd_devmgr tcd_devmgr;
+typedef struct tcd_unixpub tcd_unixpub;
+typedef struct tcd_udppub tcd_udppub;
+
+typedef struct tcd_daemon {
+    tcd_config cfg;
+    tcd_calhold cal;
+    tcd_devmgr *dev;
+    tcd_unixpub *unixpub;
+    tcd_udppub *udppub;
+    tcd_notify notify;
+    int sigfd;
+    int running;
+    int under_systemd;
+    uint32_t frame;          /* frame counter of published frames */
+    tcd_batch batch;
+    /* What the last STATUS said, to send a new one on change. */
+    int last_state, last_level;
+    uint32_t last_calib_id;
+    int64_t next_status_ns;
+    uint64_t frames_published;
+} tcd_daemon;
+
+/* Monotonic and real clocks in ns. */
+int64_t tcd_now_mono(void);
+int64_t tcd_now_real(void);
+
+/* Set up everything from d->cfg (already filled); logs and returns -1 on failure. */
+int tcd_daemon_init(tcd_daemon *d);
+/* Run until SIGTERM/SIGINT; returns the exit code. */
+int tcd_daemon_run(tcd_daemon *d);
+void tcd_daemon_fini(tcd_daemon *d);
+
+/* The current status (msgs_lost = 0: publishers fill their own). */
+void tcd_daemon_status(const tcd_daemon *d, tcw_status_msg *out);
+/* Reload the calibration (SIGHUP, RELOAD); logs one line either way. 0 or -1 (err set). */
+int tcd_daemon_reload(tcd_daemon *d, char *err, size_t errlen);
+
+#endif

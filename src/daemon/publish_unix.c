@@ -1,0 +1,400 @@
+/* publish_unix — the Unix stream socket: HELLO, STATUS, then every frame; control commands.
+ *
+ * Each client has a bounded output queue allocated when it connects. A frame is appended
+ * whole or not at all (whole messages are dropped, never partial ones, and the client's
+ * seq numbers show the gap), then flushed with one nonblocking write. A client whose queue
+ * stays backed up for client_timeout is disconnected. */
+#define _GNU_SOURCE /* accept4 */
+#include "daemon/control.h"
+#include "daemon/log.h"
+#include "daemon/publish.h"
+
+#include <errno.h>
+#include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/un.h>
+#include <unistd.h>
+
+typedef struct {
+    int fd;
+    unsigned id;
+    uint8_t *out;
+    size_t out_len, out_cap;
+    uint32_t seq;
+    uint64_t lost;
+    int64_t backlog_since;   /* first loss since the queue was last empty, 0 = none */
+    int raw;                 /* TCW_OPT_RAW granted */
+    int dead;
+    tcw_stream in;
+} uclient;
+
+struct tcd_unixpub {
+    tcd_daemon *d;
+    int lfd;
+    char path[sizeof ((struct sockaddr_un *)0)->sun_path];
+    uclient **clients;
+    int nclients, max_clients;
+    size_t bufsize;
+    int64_t timeout_ns;
+    unsigned next_id;
+};
+
+static void client_close(tcd_unixpub *pub, uclient *c, const char *why)
+{
+    if (why)
+        tcd_info("client %u: %s (lost %llu messages)", c->id, why, (unsigned long long)c->lost);
+    close(c->fd);
+    c->fd = -1;
+    c->dead = 1;
+}
+
+/* Nonblocking flush of the queue. */
+static void client_flush(tcd_unixpub *pub, uclient *c, int64_t now_ns)
+{
+    while (c->out_len > 0 && !c->dead) {
+        ssize_t w = send(c->fd, c->out, c->out_len, MSG_NOSIGNAL | MSG_DONTWAIT);
+        if (w < 0) {
+            if (errno == EINTR)
+                continue;
+            if (errno != EAGAIN && errno != EWOULDBLOCK) {
+                char why[96];
+                snprintf(why, sizeof why, "write failed: %s", strerror(errno));
+                client_close(pub, c, why);
+                return;
+            }
+            break;
+        }
+        memmove(c->out, c->out + w, c->out_len - (size_t)w);
+        c->out_len -= (size_t)w;
+    }
+    if (c->out_len == 0)
+        c->backlog_since = 0;
+    if (c->backlog_since && now_ns - c->backlog_since > pub->timeout_ns)
+        client_close(pub, c, "disconnected: not reading");
+}
+
+static void note_loss(uclient *c, uint64_t n, int64_t now_ns)
+{
+    c->lost += n;
+    c->seq += (uint32_t)n;  /* the gap the client sees */
+    if (!c->backlog_since)
+        c->backlog_since = now_ns;
+}
+
+static void client_send_msg(uclient *c, tcw_msg *m, int64_t now_ns)
+{
+    if (m->type == TCW_STATUS)
+        m->u.status.msgs_lost = c->lost;
+    m->seq = c->seq;
+    size_t len;
+    int rc = tcw_encode(m, c->out + c->out_len, c->out_cap - c->out_len, &len);
+    if (rc == TCW_ERR_SPACE) {
+        note_loss(c, 1, now_ns);
+        return;
+    }
+    if (rc != TCW_OK) {
+        tcd_err("internal: cannot encode %s: %s", tcw_type_name(m->type), tcw_strerror(rc));
+        return;
+    }
+    c->seq++;
+    c->out_len += len;
+}
+
+static void client_send_status(tcd_unixpub *pub, uclient *c, int64_t now_ns)
+{
+    tcw_msg m;
+    tcw_msg_init(&m, TCW_STATUS, 0);
+    tcd_daemon_status(pub->d, &m.u.status);
+    client_send_msg(c, &m, now_ns);
+}
+
+int tcd_unixpub_create(tcd_daemon *d, tcd_unixpub **out_pub, char *err, size_t errlen)
+{
+    const tcd_config *cfg = &d->cfg;
+    tcd_unixpub *pub = calloc(1, sizeof *pub);
+    if (!pub) {
+        snprintf(err, errlen, "out of memory");
+        return -1;
+    }
+    pub->d = d;
+    pub->lfd = -1;
+    pub->max_clients = cfg->unix_max_clients;
+    pub->bufsize = (size_t)cfg->client_buffer;
+    pub->timeout_ns = (int64_t)(cfg->client_timeout * 1e9);
+    pub->clients = calloc((size_t)pub->max_clients, sizeof *pub->clients);
+    struct sockaddr_un sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sun_family = AF_UNIX;
+    if (!pub->clients || strlen(cfg->unix_path) >= sizeof sa.sun_path) {
+        snprintf(err, errlen, "%s: %s", cfg->unix_path, pub->clients ? "path too long" : "out of memory");
+        free(pub->clients);
+        free(pub);
+        return -1;
+    }
+    memcpy(sa.sun_path, cfg->unix_path, strlen(cfg->unix_path) + 1);
+    pub->lfd = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
+    if (pub->lfd < 0) {
+        snprintf(err, errlen, "socket: %s", strerror(errno));
+        goto fail;
+    }
+    /* A socket file left by a crashed daemon is removed; one a live daemon answers on is not. */
+    struct stat st;
+    if (lstat(sa.sun_path, &st) == 0) {
+        if (!S_ISSOCK(st.st_mode)) {
+            snprintf(err, errlen, "%s exists and is not a socket", sa.sun_path);
+            goto fail;
+        }
+        int probe = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+        if (probe >= 0 && connect(probe, (struct sockaddr *)&sa, sizeof sa) == 0) {
+            close(probe);
+            snprintf(err, errlen, "%s is in use by another running trackcald", sa.sun_path);
+            goto fail;
+        }
+        if (probe >= 0)
+            close(probe);
+        unlink(sa.sun_path);
+    }
+    /* Bind with a restrictive umask so the file never exists with looser permissions. */
+    mode_t old = umask(0777 & ~(mode_t)cfg->unix_mode);
+    int rc = bind(pub->lfd, (struct sockaddr *)&sa, sizeof sa);
+    int bind_errno = errno;
+    umask(old);
+    if (rc < 0) {
+        snprintf(err, errlen, "bind %s: %s", sa.sun_path, strerror(bind_errno));
+        goto fail;
+    }
+    snprintf(pub->path, sizeof pub->path, "%s", sa.sun_path);
+    if (chmod(pub->path, (mode_t)cfg->unix_mode) < 0)
+        tcd_warn("chmod %s: %s", pub->path, strerror(errno));
+    if (listen(pub->lfd, 16) < 0) {
+        snprintf(err, errlen, "listen %s: %s", pub->path, strerror(errno));
+        goto fail;
+    }
+    *out_pub = pub;
+    return 0;
+fail:
+    if (pub->lfd >= 0)
+        close(pub->lfd);
+    if (pub->path[0])
+        unlink(pub->path);
+    free(pub->clients);
+    free(pub);
+    return -1;
+}
+
+static void client_free(uclient *c)
+{
+    if (c->fd >= 0)
+        close(c->fd);
+    free(c->out);
+    free(c);
+}
+
+void tcd_unixpub_destroy(tcd_unixpub *pub)
+{
+    if (!pub)
+        return;
+    for (int i = 0; i < pub->nclients; i++)
+        client_free(pub->clients[i]);
+    if (pub->lfd >= 0)
+        close(pub->lfd);
+    if (pub->path[0] && unlink(pub->path) < 0 && errno != ENOENT)
+        tcd_warn("cannot remove %s: %s", pub->path, strerror(errno));
+    free(pub->clients);
+    free(pub);
+}
+
+int tcd_unixpub_nclients(const tcd_unixpub *pub) { return pub ? pub->nclients : 0; }
+int tcd_unixpub_max_pollfds(const tcd_unixpub *pub) { return pub ? 1 + pub->max_clients : 0; }
+
+int tcd_unixpub_pollfds(tcd_unixpub *pub, struct pollfd *pfd, int max)
+{
+    int n = 0;
+    if (max < 1)
+        return 0;
+    pfd[n].fd = pub->nclients < pub->max_clients ? pub->lfd : -1;
+    pfd[n].events = POLLIN;
+    pfd[n].revents = 0;
+    n++;
+    for (int i = 0; i < pub->nclients && n < max; i++, n++) {
+        uclient *c = pub->clients[i];
+        pfd[n].fd = c->fd;
+        pfd[n].events = (short)(POLLIN | (c->out_len ? POLLOUT : 0));
+        pfd[n].revents = 0;
+    }
+    return n;
+}
+
+static void accept_clients(tcd_unixpub *pub, int64_t now_ns)
+{
+    while (pub->nclients < pub->max_clients) {
+        int fd = accept4(pub->lfd, NULL, NULL, SOCK_CLOEXEC | SOCK_NONBLOCK);
+        if (fd < 0) {
+            if (errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)
+                tcd_warn("accept on %s: %s", pub->path, strerror(errno));
+            return;
+        }
+        uclient *c = calloc(1, sizeof *c);
+        uint8_t *out = malloc(pub->bufsize);
+        if (!c || !out) {
+            tcd_warn("out of memory for a new client");
+            free(c);
+            free(out);
+            close(fd);
+            return;
+        }
+        c->fd = fd;
+        c->id = ++pub->next_id;
+        c->out = out;
+        c->out_cap = pub->bufsize;
+        c->raw = pub->d->cfg.publish_raw;
+        tcw_stream_init(&c->in);
+        pub->clients[pub->nclients++] = c;
+        tcd_info("client %u connected (%d of %d)", c->id, pub->nclients, pub->max_clients);
+
+        tcw_msg m;
+        tcw_msg_init(&m, TCW_HELLO, 0);
+        m.u.hello.caps = TCW_CAP_RAW | TCW_CAP_CONTROL;
+        m.u.hello.max_lease_ms = (uint32_t)(pub->d->cfg.udp_lease * 1000);
+        snprintf(m.u.hello.version, sizeof m.u.hello.version, "%s", TCD_VERSION);
+        char host[TCW_NAME_STR_MAX + 1] = "";
+        if (gethostname(host, sizeof host - 1) < 0)
+            host[0] = '\0';
+        host[sizeof host - 1] = '\0';
+        snprintf(m.u.hello.node, sizeof m.u.hello.node, "%s", host);
+        client_send_msg(c, &m, now_ns);
+        client_send_status(pub, c, now_ns);
+        client_flush(pub, c, now_ns);
+    }
+}
+
+static void client_request(tcd_unixpub *pub, uclient *c, const tcw_msg *req, int64_t now_ns)
+{
+    if (req->type == TCW_SUBSCRIBE) {
+        c->raw = (req->u.subscribe.options & TCW_OPT_RAW) != 0;
+        tcw_msg m;
+        tcw_msg_init(&m, TCW_SUBSCRIBED, 0);
+        m.u.subscribed.lease_ms = 0;
+        m.u.subscribed.options = req->u.subscribe.options & (TCW_OPT_RAW | TCW_OPT_STATUS);
+        m.u.subscribed.nonce = req->u.subscribe.nonce;
+        client_send_msg(c, &m, now_ns);
+        return;
+    }
+    if (tcd_control_is_command(req->type)) {
+        tcd_replies r;
+        tcd_control_handle(pub->d, req, 1, &r);
+        for (int i = 0; i < r.n; i++)
+            client_send_msg(c, &r.msg[i], now_ns);
+        return;
+    }
+    /* Anything else is a daemon-to-client type or meaningless on a stream. */
+    tcw_msg e;
+    tcd_control_error(&e, req, TCW_E_BAD_REQUEST, "unexpected message on a stream connection");
+    client_send_msg(c, &e, now_ns);
+}
+
+static void client_readable(tcd_unixpub *pub, uclient *c, int64_t now_ns)
+{
+    for (;;) {
+        size_t space;
+        uint8_t *p = tcw_stream_space(&c->in, &space);
+        if (space == 0) {
+            client_close(pub, c, "request larger than the protocol allows");
+            return;
+        }
+        ssize_t r = recv(c->fd, p, space, MSG_DONTWAIT);
+        if (r < 0 && errno == EINTR)
+            continue;
+        if (r < 0 && (errno == EAGAIN || errno == EWOULDBLOCK))
+            break;
+        if (r <= 0) {
+            client_close(pub, c, r == 0 ? "disconnected" : "read error");
+            return;
+        }
+        tcw_stream_commit(&c->in, (size_t)r);
+        tcw_msg req;
+        int rc;
+        while ((rc = tcw_stream_next(&c->in, &req)) != 0) {
+            if (rc == 1) {
+                client_request(pub, c, &req, now_ns);
+            } else if (rc == TCW_ERR_BADLEN) {
+                client_close(pub, c, "sent a corrupt stream");
+                return;
+            } else if (rc == TCW_ERR_VERSION) {
+                tcw_msg e;
+                tcd_control_error(&e, &req, TCW_E_BAD_VERSION, "protocol major version 1 only");
+                client_send_msg(c, &e, now_ns);
+            } else if (rc != TCW_ERR_UNKNOWN) {
+                tcw_msg e;
+                tcd_control_error(&e, &req, TCW_E_BAD_REQUEST, tcw_strerror(rc));
+                client_send_msg(c, &e, now_ns);
+            }
+        }
+    }
+    client_flush(pub, c, now_ns);
+}
+
+/* Remove closed clients, keeping the order of the rest. */
+static void sweep(tcd_unixpub *pub)
+{
+    int j = 0;
+    for (int i = 0; i < pub->nclients; i++) {
+        if (pub->clients[i]->dead)
+            client_free(pub->clients[i]);
+        else
+            pub->clients[j++] = pub->clients[i];
+    }
+    pub->nclients = j;
+}
+
+void tcd_unixpub_dispatch(tcd_unixpub *pub, const struct pollfd *pfd, int n, int64_t now_ns)
+{
+    /* Clients first: pfd[1..] map to clients[0..] as they were when polled. */
+    for (int i = 1; i < n && i - 1 < pub->nclients; i++) {
+        uclient *c = pub->clients[i - 1];
+        if (c->dead || pfd[i].fd != c->fd || !pfd[i].revents)
+            continue;
+        if (pfd[i].revents & POLLIN)
+            client_readable(pub, c, now_ns);
+        else if (pfd[i].revents & (POLLHUP | POLLERR | POLLNVAL))
+            client_close(pub, c, "disconnected");
+        if (!c->dead && (pfd[i].revents & POLLOUT))
+            client_flush(pub, c, now_ns);
+    }
+    sweep(pub);
+    if (n > 0 && pfd[0].fd >= 0 && (pfd[0].revents & POLLIN))
+        accept_clients(pub, now_ns);
+}
+
+void tcd_unixpub_frame(tcd_unixpub *pub, const tcd_batch *b, int64_t now_ns)
+{
+    for (int i = 0; i < pub->nclients; i++) {
+        uclient *c = pub->clients[i];
+        if (c->dead)
+            continue;
+        int v = c->raw ? TCD_BATCH_RAW : TCD_BATCH_PLAIN;
+        size_t len = tcd_batch_copy(b, v, 0, b->n, c->out + c->out_len, c->out_cap - c->out_len, &c->seq);
+        if (len == 0 && b->n > 0)
+            note_loss(c, (uint64_t)b->n, now_ns);
+        c->out_len += len;
+        client_flush(pub, c, now_ns);
+    }
+    sweep(pub);
+}
+
+void tcd_unixpub_status(tcd_unixpub *pub, int periodic, int64_t now_ns)
+{
+    (void)periodic; /* a stream connection always gets the periodic STATUS */
+    for (int i = 0; i < pub->nclients; i++) {
+        uclient *c = pub->clients[i];
+        if (c->dead)
+            continue;
+        client_send_status(pub, c, now_ns);
+        client_flush(pub, c, now_ns);
+    }
+    sweep(pub);
+}
