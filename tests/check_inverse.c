@@ -140,6 +140,38 @@ START_TEST(test_simplex_recovers_u)
 }
 END_TEST
 
+START_TEST(test_simplex_near_faces)
+{
+    /* Roots just inside a face, starts clamped onto it: a simplex projected flat onto the
+     * face would be stuck there; the solver must still find the root. */
+    tc_tricubic sp;
+    warped_grid(31337, 0.3, &sp);
+    tc_inverse_params prm = default_params();
+    prm.max_steps = 400;
+    unsigned long long seed = 4;
+    int conv = 0, total = 300;
+    for (int q = 0; q < total; q++) {
+        double u[3], u0[3];
+        int ax = q % 3, hi = (q / 3) % 2;
+        for (int a = 0; a < 3; a++)
+            u[a] = urange(&seed, 0, sp.dim[a] - 1);
+        u[ax] = hi ? sp.dim[ax] - 1 - urange(&seed, 0, 0.02) : urange(&seed, 0, 0.02);
+        for (int a = 0; a < 3; a++)
+            u0[a] = u[a] + urange(&seed, -0.05, 0.05);
+        u0[ax] = hi ? sp.dim[ax] - 1 + 0.05 : -0.05;
+        tc_inverse_result r;
+        ck_assert_int_eq(tc_inverse_simplex(&sp, s_at(&sp, u), u0, &prm, &r), TC_OK);
+        if (r.converged) {
+            conv++;
+            for (int a = 0; a < 3; a++)
+                ck_assert_double_eq_tol(r.uvw[a], u[a], 1e-6);
+        }
+    }
+    ck_assert_int_ge(conv, total * 99 / 100);
+    tc_tricubic_fini(&sp);
+}
+END_TEST
+
 START_TEST(test_step_cap_reported)
 {
     tc_tricubic sp;
@@ -353,6 +385,7 @@ int main(void)
     tcase_set_timeout(tc, 20);
     tcase_add_test(tc, test_newton_recovers_u);
     tcase_add_test(tc, test_simplex_recovers_u);
+    tcase_add_test(tc, test_simplex_near_faces);
     tcase_add_test(tc, test_step_cap_reported);
     tcase_add_test(tc, test_newton_residual_monotone);
     tcase_add_test(tc, test_folded_two_roots);

@@ -163,6 +163,20 @@ static double eq8(const double *x, void *vctx)
     return dx * dx + dy * dy + dz * dz;
 }
 
+/* Initial simplex offsets for a restart at x: the distance to the root that the residual
+ * and the local slope suggest, per axis, within [10 ptol, 0.1 cell]. */
+static void restart_step(const tc_tricubic *spline, const double x[3], double rn, double ptol,
+                         double step[3])
+{
+    double s[3], J[9];
+    tc_tricubic_eval(spline, x, s, J);
+    for (int a = 0; a < 3; a++) {
+        double slope = sqrt(J[a] * J[a] + J[3 + a] * J[3 + a] + J[6 + a] * J[6 + a]);
+        double d = slope > 0 ? 2 * rn / slope : 0.1;
+        step[a] = fmin(0.1, fmax(10 * ptol, isfinite(d) ? d : 0.1));
+    }
+}
+
 int tc_inverse_simplex(const tc_tricubic *spline, tc_vec3 p, const double uvw0[3],
                        const tc_inverse_params *prm, tc_inverse_result *out)
 {
@@ -173,20 +187,32 @@ int tc_inverse_simplex(const tc_tricubic *spline, tc_vec3 p, const double uvw0[3
     box b = make_box(spline, prm->margin);
     double x[3] = {uvw0[0], uvw0[1], uvw0[2]};
     clamp_box(&b, x);
-    const double step[3] = {0.1, 0.1, 0.1};
+    double step[3] = {0.1, 0.1, 0.1};   /* the paper's initial simplex */
     eq8_ctx ctx = {spline, p};
-    int steps = 0;
-    double fmin = INFINITY;
-    /* The simplex's own test, in eq. 8's units: every vertex within ptol of the best and
-     * their squared residuals within rtol^2 of one another. */
-    int done = tc_simplex_minimize(3, eq8, &ctx, x, step, b.lo, b.hi, cap, prm->rtol * prm->rtol,
-                                   prm->ptol, &steps, &fmin);
-    if (done < 0)
-        return done;
-    double rn = sqrt(fmin);
+    int steps = 0, converged = 0;
+    double rn = INFINITY;
+    /* Nelder-Mead can stall: a simplex projected flat onto a face of the box cannot leave
+     * it, and the stopping test (spread and size) can be met a little short of rtol. Both
+     * are cured by starting a fresh simplex at the best point, within the same step cap. */
+    for (int restart = 0; restart < 4 && steps < cap; restart++) {
+        int used = 0;
+        double fmin = INFINITY;
+        /* The simplex's own test, in eq. 8's units: every vertex within ptol of the best,
+         * squared residuals within (rtol/2)^2 of one another. */
+        int done = tc_simplex_minimize(3, eq8, &ctx, x, step, b.lo, b.hi, cap - steps,
+                                       0.25 * prm->rtol * prm->rtol, prm->ptol, &used, &fmin);
+        if (done < 0)
+            return done;
+        steps += used;
+        rn = isfinite(fmin) ? sqrt(fmin) : INFINITY;
+        converged = (done == 1 && rn < prm->rtol) || rn < prm->rtol * 1e-3;
+        if (converged || done == 0)
+            break;
+        restart_step(spline, x, rn, prm->ptol, step);
+    }
     memcpy(out->uvw, x, sizeof x);
-    out->residual = isfinite(rn) ? rn : INFINITY;
+    out->residual = rn;
     out->steps = steps;
-    out->converged = (done == 1 && rn < prm->rtol) || rn < prm->rtol * 1e-3;
+    out->converged = converged;
     return TC_OK;
 }

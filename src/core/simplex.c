@@ -1,5 +1,5 @@
 /* simplex — Nelder-Mead in the form of Numerical Recipes' amoeba/amotry, with trial points
- * projected onto a box. */
+ * kept in a box by mirroring at its walls. */
 #include "core/simplex.h"
 #include "trackcal/calib.h"
 
@@ -23,6 +23,21 @@ static void project(const problem *pb, double *x)
     }
 }
 
+/* Bring a trial point back by mirroring it at the wall it crossed (then clamping, for a
+ * mirror image beyond the opposite wall). Plain projection would put every vertex that
+ * overshoots exactly on the face; once all are there the simplex is flat and can never
+ * leave the face again, even when the minimum is inside. */
+static void mirror(const problem *pb, double *x)
+{
+    for (int d = 0; d < pb->n; d++) {
+        if (pb->lo && x[d] < pb->lo[d])
+            x[d] = 2 * pb->lo[d] - x[d];
+        else if (pb->hi && x[d] > pb->hi[d])
+            x[d] = 2 * pb->hi[d] - x[d];
+    }
+    project(pb, x);
+}
+
 static double cost(const problem *pb, const double *x)
 {
     double v = pb->f(x, pb->ctx);
@@ -39,7 +54,7 @@ static double try_vertex(const problem *pb, double (*p)[TC_SIMPLEX_MAX_DIM], dou
     double fac1 = (1 - fac) / n, fac2 = fac1 - fac;
     for (int d = 0; d < n; d++)
         trial[d] = psum[d] * fac1 - p[ihi][d] * fac2;
-    project(pb, trial);
+    mirror(pb, trial);
     double yt = cost(pb, trial);
     if (yt < y[ihi]) {
         y[ihi] = yt;

@@ -1,0 +1,281 @@
+/* bench_level3 — per-sample cost of the level-3 pieces on a warped 7x5x3 grid (4.1 in
+ * spacing, smooth displacement up to 0.3 cell): tricubic evaluation, the Newton inverse and
+ * the bounded simplex at several step caps, and how often the simplex agrees with Newton.
+ *
+ *   bench_level3 [--samples N] [--perturb CELLS] [--seed S] [--no-simplex]
+ *
+ * Samples: u uniform in the grid's parameter box, p = s(u), start = u + uniform(-d, d) per
+ * axis (d = --perturb, default 0.05 cell: typical of level 2's error). Each timed loop runs
+ * once untimed first (warm-up). Single thread, CLOCK_MONOTONIC. */
+#include "core/inverse.h"
+#include "core/tcmath.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#define SPACING 4.1
+#define AGREE_CELLS 1e-4
+
+static unsigned long long rng = 0x243F6A8885A308D3ull;
+static double urand(void)
+{
+    unsigned long long z = (rng += 0x9e3779b97f4a7c15ull);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    z ^= z >> 31;
+    return (z >> 11) * (1.0 / 9007199254740992.0);
+}
+static double urange(double a, double b) { return a + (b - a) * urand(); }
+
+static double now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+/* Same construction as tests/check_inverse.c: lattice + three plane waves per component. */
+static int warped_grid(double max_cells, tc_tricubic *out, double *out_vals)
+{
+    const int dim[3] = {7, 5, 3};
+    double kv[3][3][3], ph[3][3], amp[3][3];
+    for (int c = 0; c < 3; c++)
+        for (int t = 0; t < 3; t++) {
+            double len = urange(30, 60), dir[3], n = 0;
+            for (int a = 0; a < 3; a++) {
+                dir[a] = urange(-1, 1);
+                n += dir[a] * dir[a];
+            }
+            for (int a = 0; a < 3; a++)
+                kv[c][t][a] = 2 * M_PI / len * dir[a] / sqrt(n);
+            ph[c][t] = urange(0, 2 * M_PI);
+            amp[c][t] = urange(0.3, 1);
+        }
+    double disp[3 * 105], dmax = 0;
+    for (int v = 0; v < 105; v++) {
+        int i = v % 7, j = (v / 7) % 5, k = v / 35;
+        double x[3] = {SPACING * i, SPACING * j, SPACING * k}, d2 = 0;
+        for (int c = 0; c < 3; c++) {
+            double d = 0;
+            for (int t = 0; t < 3; t++)
+                d += amp[c][t] * sin(kv[c][t][0] * x[0] + kv[c][t][1] * x[1] +
+                                     kv[c][t][2] * x[2] + ph[c][t]);
+            disp[3 * v + c] = d;
+            d2 += d * d;
+            out_vals[3 * v + c] = x[c];
+        }
+        dmax = fmax(dmax, sqrt(d2));
+    }
+    for (int v = 0; v < 3 * 105; v++)
+        out_vals[v] += disp[v] * (max_cells * SPACING / dmax);
+    return tc_tricubic_build(dim, 3, out_vals, TC_END_NOT_A_KNOT, out);
+}
+
+typedef struct {
+    int n;
+    double (*u)[3], (*u0)[3];
+    tc_vec3 *p;
+} sample_set;
+
+typedef struct {
+    double us;        /* microseconds per sample */
+    double conv;      /* fraction converged */
+    double steps;     /* mean steps */
+    double agree;     /* fraction within AGREE_CELLS of the reference per axis */
+    double maxerr;    /* largest |uvw - u_true| (cells, max norm) */
+} run_stats;
+
+typedef int (*solver_fn)(const tc_tricubic *, tc_vec3, const double[3], const tc_inverse_params *,
+                         tc_inverse_result *);
+
+static run_stats run_solver(const tc_tricubic *sp, const sample_set *ss, solver_fn fn,
+                            const tc_inverse_params *prm, double (*out_uvw)[3],
+                            double (*ref_uvw)[3])
+{
+    tc_inverse_result r;
+    int nwarm = ss->n < 20000 ? ss->n : 20000;
+    double sink = 0;
+    for (int i = 0; i < nwarm; i++) {
+        fn(sp, ss->p[i], ss->u0[i], prm, &r);
+        sink += r.residual;
+    }
+    run_stats st = {0};
+    double t0 = now();
+    for (int i = 0; i < ss->n; i++) {
+        fn(sp, ss->p[i], ss->u0[i], prm, &r);
+        st.conv += r.converged;
+        st.steps += r.steps;
+        if (out_uvw)
+            memcpy(out_uvw[i], r.uvw, sizeof r.uvw);
+        double e = 0;
+        for (int a = 0; a < 3; a++)
+            e = fmax(e, fabs(r.uvw[a] - ss->u[i][a]));
+        st.maxerr = fmax(st.maxerr, e);
+    }
+    st.us = (now() - t0) * 1e6 / ss->n;
+    st.conv /= ss->n;
+    st.steps /= ss->n;
+    if (ref_uvw && out_uvw) {
+        int ok = 0;
+        for (int i = 0; i < ss->n; i++) {
+            int agree = 1;
+            for (int a = 0; a < 3; a++)
+                agree &= fabs(out_uvw[i][a] - ref_uvw[i][a]) <= AGREE_CELLS;
+            ok += agree;
+        }
+        st.agree = (double)ok / ss->n;
+    }
+    if (sink == 12345.678)
+        printf(" ");
+    return st;
+}
+
+int main(int argc, char **argv)
+{
+    int n = 200000;
+    double perturb = 0.05;
+    int simplex = 1;
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--samples") && i + 1 < argc)
+            n = atoi(argv[++i]);
+        else if (!strcmp(argv[i], "--perturb") && i + 1 < argc)
+            perturb = atof(argv[++i]);
+        else if (!strcmp(argv[i], "--no-simplex"))
+            simplex = 0;
+        else if (!strcmp(argv[i], "--seed") && i + 1 < argc)
+            rng = strtoull(argv[++i], NULL, 0);
+        else {
+            fprintf(stderr, "usage: %s [--samples N] [--perturb CELLS] [--seed S] [--no-simplex]\n", argv[0]);
+            return 2;
+        }
+    }
+    if (n < 1000 || n > 10000000 || !(perturb >= 0 && perturb < 2)) {
+        fprintf(stderr, "bench_level3: --samples must be 1000..1e7, --perturb 0..2\n");
+        return 2;
+    }
+
+    tc_tricubic sp, corr;
+    double vals[3 * 105], quat[4 * 105];
+    if (warped_grid(0.3, &sp, vals) != TC_OK)
+        return 1;
+    /* A stand-in for the correct-position interpolant the pipeline evaluates after the
+     * inverse (same cost as any 3-component tricubic), and vertex quaternions for the
+     * trilinear orientation correction. */
+    if (tc_tricubic_build(sp.dim, 3, vals, TC_END_NOT_A_KNOT, &corr) != TC_OK)
+        return 1;
+    for (int v = 0; v < 105; v++) {
+        quat[4 * v] = 1;
+        quat[4 * v + 1] = 0.01 * sin(v);
+        quat[4 * v + 2] = 0.01 * cos(v);
+        quat[4 * v + 3] = 0.001 * v;
+    }
+    int folds = tc_tricubic_folded_cells(&sp, NULL, 0);
+
+    sample_set ss = {n, malloc(sizeof(double[3]) * n), malloc(sizeof(double[3]) * n),
+                     malloc(sizeof(tc_vec3) * n)};
+    double (*newton_uvw)[3] = malloc(sizeof(double[3]) * n);
+    double (*simplex_uvw)[3] = malloc(sizeof(double[3]) * n);
+    if (!ss.u || !ss.u0 || !ss.p || !newton_uvw || !simplex_uvw)
+        return 1;
+    for (int i = 0; i < n; i++) {
+        double o[3];
+        for (int a = 0; a < 3; a++) {
+            ss.u[i][a] = urange(0, sp.dim[a] - 1);
+            ss.u0[i][a] = ss.u[i][a] + urange(-perturb, perturb);
+        }
+        tc_tricubic_eval(&sp, ss.u[i], o, NULL);
+        ss.p[i] = tc_v3(o[0], o[1], o[2]);
+    }
+    printf("bench_level3: 7x5x3 grid, spacing %.1f, warp 0.3 cell, %d folded cells, "
+           "%d samples, start perturbation +-%.3g cell per axis\n", SPACING, folds, n, perturb);
+
+    /* tricubic evaluation */
+    double sink = 0, out[3], jac[9];
+    for (int pass = 0; pass < 2; pass++) {
+        double t0 = now();
+        for (int i = 0; i < n; i++) {
+            tc_tricubic_eval(&sp, ss.u0[i], out, jac);
+            sink += out[0] + jac[4];
+        }
+        double tj = (now() - t0) * 1e6 / n;
+        t0 = now();
+        for (int i = 0; i < n; i++) {
+            tc_tricubic_eval(&sp, ss.u0[i], out, NULL);
+            sink += out[1];
+        }
+        double tv = (now() - t0) * 1e6 / n;
+        if (pass)
+            printf("tricubic eval, 3 components: %.4f us with Jacobian, %.4f us value only\n", tj,
+                   tv);
+    }
+
+    tc_inverse_params prm = {TC_NEWTON_DEFAULT_STEPS, 1e-7, 1e-9 * SPACING, 0.01};
+    run_stats nw = run_solver(&sp, &ss, tc_inverse_newton, &prm, newton_uvw, NULL);
+    printf("newton (cap %d): %.4f us/sample, converged %.4f%%, mean steps %.2f, max error vs "
+           "truth %.2e cell\n", prm.max_steps, nw.us, 100 * nw.conv, nw.steps, nw.maxerr);
+
+    /* level 3 as the pipeline runs it after level 2: inverse + correction evaluation */
+    for (int pass = 0; pass < 2; pass++) {
+        double t0 = now();
+        for (int i = 0; i < n; i++) {
+            tc_inverse_result r;
+            double q[4];
+            tc_inverse_newton(&sp, ss.p[i], ss.u0[i], &prm, &r);
+            tc_tricubic_eval(&corr, r.uvw, out, NULL);
+            tc_trilinear_eval(sp.dim, 4, quat, r.uvw, q);
+            sink += out[0] + q[1];
+        }
+        double t = (now() - t0) * 1e6 / n;
+        if (pass)
+            printf("level 3 (newton + tricubic position + trilinear quaternion): %.4f us/sample\n",
+                   t);
+    }
+
+    int ns = simplex ? (n < 100000 ? n : 100000) : 0;
+    sample_set sub = {ns, ss.u, ss.u0, ss.p};
+    if (!ns)
+        goto done;
+    const int caps[] = {50, 100, 200, 400};
+    printf("simplex (%d samples), agreement = within %.0e cell of newton on every axis:\n", ns,
+           AGREE_CELLS);
+    for (size_t c = 0; c < sizeof caps / sizeof caps[0]; c++) {
+        prm.max_steps = caps[c];
+        run_stats st = run_solver(&sp, &sub, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
+        printf("  cap %3d: %8.3f us/sample, agree %7.3f%%, converged %7.3f%%, mean steps %.1f\n",
+               caps[c], st.us, 100 * st.agree, 100 * st.conv, st.steps);
+    }
+    /* The smallest cap with >= 99% agreement, on a finer scan (fewer samples). */
+    int nscan = ns < 20000 ? ns : 20000, best = -1;
+    sample_set scan = {nscan, ss.u, ss.u0, ss.p};
+    printf("cap scan (%d samples):", nscan);
+    for (int cap = 10; cap <= 400; cap += 5) {
+        prm.max_steps = cap;
+        run_stats st = run_solver(&sp, &scan, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
+        if (cap % 25 == 0)
+            printf(" %d:%.2f%%", cap, 100 * st.agree);
+        if (st.agree >= 0.99) {
+            best = cap;
+            break;
+        }
+    }
+    printf("\nsmallest cap with >= 99%% agreement: %d\n", best);
+    if (best > 0) {
+        prm.max_steps = best;
+        run_stats st = run_solver(&sp, &sub, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
+        printf("  cap %3d on %d samples: %.3f us/sample, agree %.3f%%, converged %.3f%%\n", best,
+               ns, st.us, 100 * st.agree, 100 * st.conv);
+    }
+done:
+    if (sink == 12345.678)
+        printf(" ");
+    tc_tricubic_fini(&sp);
+    tc_tricubic_fini(&corr);
+    free(ss.u);
+    free(ss.u0);
+    free(ss.p);
+    free(newton_uvw);
+    free(simplex_uvw);
+    return 0;
+}
