@@ -1,0 +1,196 @@
+/*
+ * transport.c — implementation selection and helpers shared by the transports.
+ */
+#include "transport/transport.h"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/file.h>
+#include <sys/ioctl.h>
+#include <sys/stat.h>
+#include <sys/sysmacros.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include "transport/serialport.h"
+#include "transport/tty.h"
+
+int tct_kind_parse(const char *s)
+{
+    if (!s || !strcmp(s, "auto"))
+        return TCT_KIND_AUTO;
+    if (!strcmp(s, "tty"))
+        return TCT_KIND_TTY;
+    if (!strcmp(s, "serialport"))
+        return TCT_KIND_SERIALPORT;
+    return TCT_ERR_ARG;
+}
+
+const char *tct_kind_name(int kind)
+{
+    switch (kind) {
+    case TCT_KIND_AUTO: return "auto";
+    case TCT_KIND_TTY: return "tty";
+    case TCT_KIND_SERIALPORT: return "serialport";
+    default: return "?";
+    }
+}
+
+const char *tct_strerror(int status)
+{
+    switch (status) {
+    case TCT_OK: return "ok";
+    case TCT_ERR_ARG: return "bad argument";
+    case TCT_ERR_OPEN: return "cannot open port";
+    case TCT_ERR_BUSY: return "port in use";
+    case TCT_ERR_IO: return "I/O error";
+    case TCT_ERR_CLOSED: return "port closed (hang-up)";
+    case TCT_NO_MODEM: return "no modem control lines";
+    default: return "unknown transport error";
+    }
+}
+
+int tct_is_pty(const char *spec)
+{
+    if (!spec)
+        return 0;
+    char real[PATH_MAX];
+    const char *path = realpath(spec, real) ? real : spec;
+    if (!strncmp(path, "/dev/pts/", 9))
+        return 1;
+    struct stat st;
+    if (stat(path, &st) != 0 || !S_ISCHR(st.st_mode))
+        return 0;
+    /* UNIX98 pty slaves (136..143), legacy BSD pty slaves (3) */
+    unsigned maj = major(st.st_rdev);
+    if ((maj >= 136 && maj <= 143) || maj == 3)
+        return 1;
+    /* A character device libserialport could not find in sysfs. */
+    const char *base = strrchr(path, '/');
+    base = base ? base + 1 : path;
+    char sys[PATH_MAX + 16];
+    snprintf(sys, sizeof(sys), "/sys/class/tty/%s", base);
+    if (access(sys, F_OK) == 0)
+        return 0;
+    int fd = open(path, O_RDWR | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0)
+        return 0;
+    int tty = isatty(fd);
+    close(fd);
+    return tty;
+}
+
+int tct_select(const char *spec, int kind)
+{
+    if (kind == TCT_KIND_TTY || kind == TCT_KIND_SERIALPORT)
+        return kind;
+    return tct_is_pty(spec) ? TCT_KIND_TTY : TCT_KIND_SERIALPORT;
+}
+
+const tct_ops *tct_ops_for(int kind)
+{
+    switch (kind) {
+    case TCT_KIND_TTY: return &tct_tty_ops;
+    case TCT_KIND_SERIALPORT: return &tct_serialport_ops;
+    default: return NULL;
+    }
+}
+
+int tct_open(const char *spec, int baud, int kind, tct_port **out_port, char *err, size_t errlen)
+{
+    if (!out_port)
+        return TCT_ERR_ARG;
+    *out_port = NULL;
+    if (!spec || !*spec) {
+        if (err && errlen)
+            snprintf(err, errlen, "no serial port given");
+        return TCT_ERR_ARG;
+    }
+    const tct_ops *ops = tct_ops_for(tct_select(spec, kind));
+    if (!ops) {
+        if (err && errlen)
+            snprintf(err, errlen, "unknown transport kind %d", kind);
+        return TCT_ERR_ARG;
+    }
+    return ops->open(spec, baud, out_port, err, errlen);
+}
+
+unsigned tct_speed(int baud)
+{
+    switch (baud) {
+    case 2400: return B2400;
+    case 4800: return B4800;
+    case 9600: return B9600;
+    case 19200: return B19200;
+    case 38400: return B38400;
+    case 57600: return B57600;
+    case 115200: return B115200;
+    case 230400: return B230400;
+    default: return 0;
+    }
+}
+
+int tct_flock(int fd, const char *path, char *err, size_t errlen)
+{
+    /* flock() conflicts between open file descriptions, even for root, for
+     * whom TIOCEXCL is advisory. */
+    if (flock(fd, LOCK_EX | LOCK_NB) == 0)
+        return TCT_OK;
+    int busy = errno == EWOULDBLOCK;
+    if (err && errlen)
+        snprintf(err, errlen, "%s: %s", path,
+                 busy ? "port is in use by another process (locked)" : strerror(errno));
+    return busy ? TCT_ERR_BUSY : TCT_ERR_OPEN;
+}
+
+int tct_excl(int fd, const char *path, char *err, size_t errlen)
+{
+    /* TIOCEXCL makes further open()s fail with EBUSY; not every driver has it. */
+    if (ioctl(fd, TIOCEXCL) == 0 || errno == ENOTTY || errno == EINVAL)
+        return TCT_OK;
+    if (err && errlen)
+        snprintf(err, errlen, "%s: TIOCEXCL: %s", path, strerror(errno));
+    return TCT_ERR_OPEN;
+}
+
+int tct_lock(int fd, const char *path, char *err, size_t errlen)
+{
+    int r = tct_flock(fd, path, err, errlen);
+    return r == TCT_OK ? tct_excl(fd, path, err, errlen) : r;
+}
+
+int tct_make_raw(int fd, int baud, char *err, size_t errlen)
+{
+    unsigned sp = tct_speed(baud);
+    if (!sp) {
+        if (err && errlen)
+            snprintf(err, errlen, "unsupported baud rate %d", baud);
+        return TCT_ERR_ARG;
+    }
+    struct termios t;
+    if (tcgetattr(fd, &t) != 0) {
+        if (err && errlen)
+            snprintf(err, errlen, "not a terminal: %s", strerror(errno));
+        return TCT_ERR_OPEN;
+    }
+    cfmakeraw(&t);
+    t.c_cflag &= ~(tcflag_t)(CSIZE | PARENB | CSTOPB | CRTSCTS);
+    t.c_cflag |= CS8 | CLOCAL | CREAD;
+    t.c_iflag &= ~(tcflag_t)(IXON | IXOFF | IXANY);
+    /* VMIN 1 with O_NONBLOCK: an empty buffer reads as EAGAIN, so a read of 0
+     * really means hang-up (VMIN 0 would return 0 for both). */
+    t.c_cc[VMIN] = 1;
+    t.c_cc[VTIME] = 0;
+    cfsetispeed(&t, (speed_t)sp);
+    cfsetospeed(&t, (speed_t)sp);
+    if (tcsetattr(fd, TCSANOW, &t) != 0) {
+        if (err && errlen)
+            snprintf(err, errlen, "cannot set raw 8N1 at %d baud: %s", baud, strerror(errno));
+        return TCT_ERR_OPEN;
+    }
+    return TCT_OK;
+}
