@@ -1,0 +1,760 @@
+/* check_client — the client library against a small fake trackcald written in this test
+ * (real Unix and UDP loopback sockets, the fake side built on the tcw codec): stream
+ * reassembly, the cookie handshake, resends, lease renewal, stale cookies, lost leases,
+ * refusals, sequence-gap counting; then the real tcal-listen binary against the fake. */
+#include <check.h>
+#include <errno.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "trackcal/client.h"
+#include "trackcal/proto.h"
+
+static const uint8_t KEY[TCW_COOKIE_KEY_LEN] = { 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16 };
+
+static int64_t now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000 + ts.tv_nsec / 1000000;
+}
+
+static tcw_msg make_pose(uint16_t sensor, uint32_t seq, double x, int raw)
+{
+    tcw_msg m;
+    tcw_msg_init(&m, TCW_POSE, seq);
+    m.u.pose.frame = 77;
+    m.u.pose.sensor = sensor;
+    m.u.pose.level = 2;
+    m.u.pose.region = 1;
+    m.u.pose.flags = TCW_PF_FOLDED;
+    m.u.pose.t_device_us = 1234;
+    m.u.pose.t_mono_ns = 5000000000LL + seq;
+    m.u.pose.t_real_ns = 1765630000000000000LL + seq;
+    m.u.pose.pose = (tc_pose){ { x, -2.5, 3.25 }, { 0.5, 0.5, -0.5, 0.5 } };
+    if (raw) {
+        m.u.pose.flags |= TCW_PF_RAW;
+        m.u.pose.raw = (tc_pose){ { x + 0.125, -2.0, 3.0 }, { 0, 1, 0, 0 } };
+    }
+    return m;
+}
+
+static tcw_msg make_status(uint32_t seq)
+{
+    tcw_msg m;
+    tcw_msg_init(&m, TCW_STATUS, seq);
+    m.u.status.state = TCW_DEV_STREAMING;
+    m.u.status.level = 2;
+    m.u.status.nsensors = 2;
+    m.u.status.calib_id = 0x1234abcd;
+    m.u.status.records_ok = 100;
+    m.u.status.rate_hz = 120;
+    snprintf(m.u.status.units, sizeof m.u.status.units, "in");
+    snprintf(m.u.status.calib_name, sizeof m.u.status.calib_name, "fake-cal");
+    snprintf(m.u.status.device, sizeof m.u.status.device, "fake device");
+    snprintf(m.u.status.version, sizeof m.u.status.version, "fake 1.0");
+    return m;
+}
+
+/* Encode n messages back to back; returns the byte count. */
+static size_t pack(uint8_t *buf, size_t cap, const tcw_msg *msgs, int n)
+{
+    size_t off = 0, len;
+    for (int i = 0; i < n; i++) {
+        ck_assert_int_eq(tcw_encode(&msgs[i], buf + off, cap - off, &len), TCW_OK);
+        off += len;
+    }
+    return off;
+}
+
+/* ---- fake UDP daemon ---- */
+
+typedef struct {
+    int fd;
+    uint16_t port;
+    struct sockaddr_in peer;
+    uint32_t seq;
+} fake_udp;
+
+static void fake_udp_open(fake_udp *f)
+{
+    struct sockaddr_in sa;
+    socklen_t sl = sizeof sa;
+    memset(f, 0, sizeof *f);
+    f->fd = socket(AF_INET, SOCK_DGRAM, 0);
+    ck_assert_int_ge(f->fd, 0);
+    memset(&sa, 0, sizeof sa);
+    sa.sin_family = AF_INET;
+    sa.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ck_assert_int_eq(bind(f->fd, (struct sockaddr *)&sa, sizeof sa), 0);
+    ck_assert_int_eq(getsockname(f->fd, (struct sockaddr *)&sa, &sl), 0);
+    f->port = ntohs(sa.sin_port);
+}
+
+/* Receive one datagram (first message decoded) within timeout_ms; 1 = got one. */
+static int fake_udp_recv(fake_udp *f, tcw_msg *out, int timeout_ms)
+{
+    struct pollfd pfd = { .fd = f->fd, .events = POLLIN };
+    if (poll(&pfd, 1, timeout_ms) <= 0)
+        return 0;
+    uint8_t buf[2048];
+    socklen_t sl = sizeof f->peer;
+    ssize_t n = recvfrom(f->fd, buf, sizeof buf, 0, (struct sockaddr *)&f->peer, &sl);
+    ck_assert_int_gt(n, 0);
+    size_t used;
+    ck_assert_int_eq(tcw_decode(buf, (size_t)n, out, &used), TCW_OK);
+    ck_assert_uint_eq(used, (size_t)n); /* the client sends one message per datagram */
+    return 1;
+}
+
+/* Receive until a message of the given type arrives, pumping the client meanwhile. */
+static int fake_udp_expect(fake_udp *f, tcc *cl, uint16_t type, tcw_msg *out, int timeout_ms)
+{
+    int64_t end = now_ms() + timeout_ms;
+    while (now_ms() < end) {
+        tcw_msg dummy;
+        while (tcc_next(cl, &dummy, 0) > 0) /* let the client run its timers */
+            ;
+        if (fake_udp_recv(f, out, 10) && out->type == type)
+            return 1;
+    }
+    return 0;
+}
+
+static void fake_udp_send(fake_udp *f, tcw_msg *msgs, int n)
+{
+    uint8_t buf[TCW_MAX_DGRAM];
+    for (int i = 0; i < n; i++)
+        if (msgs[i].type != TCW_CHALLENGE)
+            msgs[i].seq = ++f->seq;
+    size_t len = pack(buf, sizeof buf, msgs, n);
+    ck_assert_int_eq(sendto(f->fd, buf, len, 0, (struct sockaddr *)&f->peer, sizeof f->peer),
+                     (ssize_t)len);
+}
+
+static uint64_t peer_cookie(const fake_udp *f, uint64_t slot)
+{
+    return tcw_cookie(KEY, (const uint8_t *)&f->peer.sin_addr.s_addr, 4, ntohs(f->peer.sin_port),
+                      slot);
+}
+
+static void send_challenge(fake_udp *f, uint64_t nonce, uint64_t cookie)
+{
+    tcw_msg m;
+    tcw_msg_init(&m, TCW_CHALLENGE, 0);
+    m.u.challenge.nonce = nonce;
+    m.u.challenge.cookie = cookie;
+    fake_udp_send(f, &m, 1);
+}
+
+static void send_subscribed(fake_udp *f, uint64_t nonce, uint32_t lease, uint32_t options,
+                            int with_status)
+{
+    tcw_msg m[2];
+    tcw_msg_init(&m[0], TCW_SUBSCRIBED, 0);
+    m[0].u.subscribed.lease_ms = lease;
+    m[0].u.subscribed.options = options;
+    m[0].u.subscribed.nonce = nonce;
+    m[1] = make_status(0);
+    fake_udp_send(f, m, with_status ? 2 : 1);
+}
+
+/* Collect delivered messages for up to ms milliseconds or until n arrived. */
+static int drain(tcc *cl, tcw_msg *out, int n, int ms)
+{
+    int got = 0;
+    int64_t end = now_ms() + ms;
+    while (got < n && now_ms() < end) {
+        int rc = tcc_next(cl, &out[got], 20);
+        ck_assert_int_ge(rc, 0);
+        got += rc;
+    }
+    return got;
+}
+
+/* Full handshake; returns the cookie. */
+static uint64_t handshake(fake_udp *f, tcc *cl, uint32_t lease, uint64_t *out_nonce)
+{
+    tcw_msg m, got[4];
+    ck_assert(fake_udp_expect(f, cl, TCW_SUBSCRIBE, &m, 2000));
+    uint64_t nonce = m.u.subscribe.nonce, cookie = peer_cookie(f, 5);
+    send_challenge(f, nonce, cookie);
+    ck_assert(fake_udp_expect(f, cl, TCW_SUBSCRIBE_CONFIRM, &m, 2000));
+    ck_assert_uint_eq(m.u.confirm.cookie, cookie);
+    ck_assert_uint_eq(m.u.confirm.nonce, nonce);
+    send_subscribed(f, nonce, lease, m.u.confirm.options, 1);
+    ck_assert_int_eq(drain(cl, got, 2, 1000), 2);
+    ck_assert_uint_eq(got[0].type, TCW_SUBSCRIBED);
+    ck_assert_uint_eq(got[1].type, TCW_STATUS);
+    ck_assert_int_eq(tcc_state(cl), TCC_SUBSCRIBED);
+    *out_nonce = nonce;
+    return cookie;
+}
+
+START_TEST(udp_handshake_and_poses)
+{
+    fake_udp f;
+    fake_udp_open(&f);
+    tcc *cl = NULL;
+    ck_assert_int_eq(tcc_open_udp("127.0.0.1", f.port, 3000, TCW_OPT_RAW, &cl), 0);
+    ck_assert_int_ge(tcc_fd(cl), 0);
+    ck_assert_int_eq(tcc_state(cl), TCC_SUBSCRIBING);
+
+    /* SUBSCRIBE carries what we asked for, and is never smaller than a CHALLENGE */
+    tcw_msg m;
+    ck_assert(fake_udp_recv(&f, &m, 1000));
+    ck_assert_uint_eq(m.type, TCW_SUBSCRIBE);
+    ck_assert_uint_eq(m.u.subscribe.lease_ms, 3000);
+    ck_assert_uint_eq(m.u.subscribe.options, TCW_OPT_RAW);
+    uint64_t nonce = m.u.subscribe.nonce;
+    /* a CHALLENGE with a foreign nonce is ignored (off-path spoof) */
+    send_challenge(&f, nonce ^ 1, 99);
+    tcw_msg got[8];
+    ck_assert_int_eq(drain(cl, got, 1, 100), 0);
+    ck_assert_int_eq(tcc_state(cl), TCC_SUBSCRIBING);
+
+    uint64_t cookie = peer_cookie(&f, 1000);
+    send_challenge(&f, nonce, cookie);
+    ck_assert_int_eq(drain(cl, got, 1, 100), 0); /* CHALLENGE is consumed inside */
+    ck_assert_int_eq(tcc_state(cl), TCC_CONFIRMING);
+    ck_assert(fake_udp_recv(&f, &m, 1000));
+    ck_assert_uint_eq(m.type, TCW_SUBSCRIBE_CONFIRM);
+    ck_assert_uint_eq(m.u.confirm.cookie, cookie);
+    ck_assert_uint_eq(m.u.confirm.nonce, nonce);
+    ck_assert(tcw_cookie_check(KEY, (const uint8_t *)&f.peer.sin_addr.s_addr, 4,
+                               ntohs(f.peer.sin_port), 1000, m.u.confirm.cookie));
+
+    send_subscribed(&f, nonce, 3000, TCW_OPT_RAW, 1);
+    tcw_msg poses[3] = { make_pose(0, 0, 1.0, 1), make_pose(1, 0, 2.0, 1), make_pose(2, 0, 3.0, 0) };
+    fake_udp_send(&f, poses, 3);
+    ck_assert_int_eq(drain(cl, got, 5, 1000), 5);
+    ck_assert_uint_eq(got[0].type, TCW_SUBSCRIBED);
+    ck_assert_uint_eq(got[0].u.subscribed.lease_ms, 3000);
+    ck_assert_uint_eq(got[1].type, TCW_STATUS);
+    ck_assert_str_eq(got[1].u.status.calib_name, "fake-cal");
+    for (int i = 0; i < 3; i++) {
+        ck_assert_uint_eq(got[2 + i].type, TCW_POSE);
+        ck_assert_uint_eq(got[2 + i].u.pose.sensor, (unsigned)i);
+        ck_assert(got[2 + i].u.pose.pose.p.x == poses[i].u.pose.pose.p.x);
+        ck_assert_int_eq(!!(got[2 + i].u.pose.flags & TCW_PF_RAW), i < 2);
+    }
+    ck_assert(got[2].u.pose.raw.p.x == 1.125);
+    ck_assert_int_eq(tcc_state(cl), TCC_SUBSCRIBED);
+    tcc_stats st;
+    tcc_get_stats(cl, &st);
+    ck_assert_uint_eq(st.received, 5);
+    ck_assert_uint_eq(st.lost, 0);
+    ck_assert_uint_eq(st.lease_ms, 3000);
+
+    /* close unsubscribes with the cookie */
+    tcc_close(cl);
+    ck_assert(fake_udp_recv(&f, &m, 1000));
+    ck_assert_uint_eq(m.type, TCW_UNSUBSCRIBE);
+    ck_assert_uint_eq(m.u.unsubscribe.cookie, cookie);
+    close(f.fd);
+}
+END_TEST
+
+START_TEST(udp_resends_unanswered_subscribe)
+{
+    fake_udp f;
+    fake_udp_open(&f);
+    tcc *cl = NULL;
+    ck_assert_int_eq(tcc_open_udp("localhost", f.port, 0, 0, &cl), 0);
+    tcw_msg a, b;
+    ck_assert(fake_udp_recv(&f, &a, 1000));
+    ck_assert_uint_eq(a.u.subscribe.lease_ms, TCC_DEFAULT_LEASE_MS);
+    int64_t t0 = now_ms();
+    ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE, &b, 2000));
+    int64_t dt = now_ms() - t0;
+    ck_assert_int_ge(dt, TCC_RESEND_MS - 100);
+    ck_assert_int_le(dt, TCC_RESEND_MS + 400);
+    ck_assert_uint_eq(a.u.subscribe.nonce, b.u.subscribe.nonce);
+    ck_assert_uint_ne(a.seq, b.seq);
+    /* an unanswered CONFIRM is resent too */
+    send_challenge(&f, b.u.subscribe.nonce, 42);
+    ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE_CONFIRM, &a, 1000));
+    ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE_CONFIRM, &b, 1500));
+    ck_assert_uint_eq(b.u.confirm.cookie, 42);
+    tcc_close(cl);
+    close(f.fd);
+}
+END_TEST
+
+START_TEST(udp_lease_renewal_and_stale_cookie)
+{
+    fake_udp f;
+    fake_udp_open(&f);
+    tcc *cl = NULL;
+    ck_assert_int_eq(tcc_open_udp("127.0.0.1", f.port, 600, 0, &cl), 0);
+    uint64_t nonce, cookie = handshake(&f, cl, 600, &nonce);
+
+    /* renewal at a third of the lease, with the cookie */
+    int64_t t0 = now_ms();
+    tcw_msg m;
+    ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE_CONFIRM, &m, 1000));
+    int64_t dt = now_ms() - t0;
+    ck_assert_int_ge(dt, 150);
+    ck_assert_int_le(dt, 450);
+    ck_assert_uint_eq(m.u.confirm.cookie, cookie);
+    send_subscribed(&f, nonce, 600, 0, 0);
+    tcw_msg got[4];
+    ck_assert_int_eq(drain(cl, got, 1, 500), 1);
+    tcc_stats st;
+    tcc_get_stats(cl, &st);
+    ck_assert_uint_eq(st.renewals, 1);
+
+    /* the next renewal meets a stale cookie: the daemon answers with a fresh CHALLENGE and
+     * the client confirms with the new cookie at once, staying subscribed */
+    ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE_CONFIRM, &m, 1000));
+    uint64_t fresh = peer_cookie(&f, 6);
+    send_challenge(&f, nonce, fresh);
+    ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE_CONFIRM, &m, 300));
+    ck_assert_uint_eq(m.u.confirm.cookie, fresh);
+    ck_assert_int_eq(tcc_state(cl), TCC_SUBSCRIBED);
+    send_subscribed(&f, nonce, 600, 0, 0);
+    ck_assert_int_eq(drain(cl, got, 1, 500), 1);
+
+    /* the daemon goes silent: after the lease the client starts over with SUBSCRIBE */
+    t0 = now_ms();
+    ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE, &m, 2000));
+    dt = now_ms() - t0;
+    ck_assert_int_ge(dt, 400);
+    ck_assert_int_eq(tcc_state(cl), TCC_SUBSCRIBING);
+    tcc_get_stats(cl, &st);
+    ck_assert_uint_eq(st.handshakes, 2);
+    tcc_close(cl);
+    close(f.fd);
+}
+END_TEST
+
+START_TEST(udp_refusals)
+{
+    fake_udp f;
+    fake_udp_open(&f);
+    tcc *cl = NULL;
+    tcw_msg m, got[2];
+    ck_assert_int_eq(tcc_open_udp("127.0.0.1", f.port, 1000, 0, &cl), 0);
+    ck_assert(fake_udp_recv(&f, &m, 1000));
+    /* full: the client backs off before trying again */
+    tcw_msg e;
+    tcw_msg_init(&e, TCW_ERROR, 0);
+    e.u.error.code = TCW_E_FULL;
+    e.u.error.about_type = TCW_SUBSCRIBE;
+    snprintf(e.u.error.text, sizeof e.u.error.text, "full");
+    fake_udp_send(&f, &e, 1);
+    ck_assert_int_eq(drain(cl, got, 1, 500), 1);
+    ck_assert_uint_eq(got[0].type, TCW_ERROR);
+    ck_assert_int_eq(tcc_state(cl), TCC_SUBSCRIBING);
+    ck_assert_int_gt(tcc_timeout_ms(cl), TCC_BACKOFF_MS - 700);
+    /* bad version: refused for good */
+    e.u.error.code = TCW_E_BAD_VERSION;
+    fake_udp_send(&f, &e, 1);
+    ck_assert_int_eq(tcc_next(cl, &got[0], 500), 1);
+    ck_assert_uint_eq(got[0].u.error.code, TCW_E_BAD_VERSION);
+    ck_assert_int_eq(tcc_next(cl, &got[0], 100), TCC_ERR_REFUSED);
+    ck_assert_int_eq(tcc_state(cl), TCC_FAILED);
+    ck_assert_int_eq(tcc_poll(cl), TCC_ERR_REFUSED);
+    tcc_close(cl);
+    close(f.fd);
+}
+END_TEST
+
+START_TEST(udp_garbage_and_gaps)
+{
+    fake_udp f;
+    fake_udp_open(&f);
+    tcc *cl = NULL;
+    ck_assert_int_eq(tcc_open_udp("127.0.0.1", f.port, 5000, 0, &cl), 0);
+    uint64_t nonce;
+    handshake(&f, cl, 5000, &nonce);
+    /* garbage datagram, a v2 message, an unknown type, then poses with a seq gap of 2 */
+    uint8_t junk[40];
+    memset(junk, 0xee, sizeof junk);
+    ck_assert_int_eq(sendto(f.fd, junk, sizeof junk, 0, (struct sockaddr *)&f.peer, sizeof f.peer), 40);
+    uint8_t dg[512];
+    tcw_msg p = make_pose(3, 0, 9.0, 0);
+    p.seq = f.seq + 1;
+    size_t len, off = 0;
+    ck_assert_int_eq(tcw_encode(&p, dg, sizeof dg, &len), TCW_OK);
+    dg[6] = 2; /* major 2: skipped */
+    off += len;
+    uint8_t unk[16] = { 0, 0, 0, 16, 0x7a, 0x7a, TCW_VERSION_MAJOR, 0, 0, 0, 0, 0 };
+    memcpy(dg + off, unk, sizeof unk);
+    off += sizeof unk;
+    p.seq = f.seq + 4; /* seq +2 and +3 never arrive */
+    ck_assert_int_eq(tcw_encode(&p, dg + off, sizeof dg - off, &len), TCW_OK);
+    off += len;
+    ck_assert_int_eq(sendto(f.fd, dg, off, 0, (struct sockaddr *)&f.peer, sizeof f.peer), (ssize_t)off);
+    tcw_msg got[4];
+    ck_assert_int_eq(drain(cl, got, 2, 300), 1);
+    ck_assert_uint_eq(got[0].type, TCW_POSE);
+    ck_assert(got[0].u.pose.pose.p.x == 9.0);
+    tcc_stats st;
+    tcc_get_stats(cl, &st);
+    ck_assert_uint_eq(st.lost, 3); /* seq of SUBSCRIBED/STATUS was 2, pose 6: 3,4,5 missing */
+    ck_assert_uint_ge(st.skipped, 3);
+    tcc_close(cl);
+    close(f.fd);
+}
+END_TEST
+
+/* ---- fake Unix-socket daemon ---- */
+
+static char g_dir[40], g_path[100];
+
+static int fake_unix_listen(void)
+{
+    snprintf(g_dir, sizeof g_dir, "/tmp/check_client.XXXXXX");
+    ck_assert_ptr_nonnull(mkdtemp(g_dir));
+    snprintf(g_path, sizeof g_path, "%s/trackcald.sock", g_dir);
+    int fd = socket(AF_UNIX, SOCK_STREAM, 0);
+    struct sockaddr_un sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sun_family = AF_UNIX;
+    snprintf(sa.sun_path, sizeof sa.sun_path, "%s", g_path);
+    ck_assert_int_eq(bind(fd, (struct sockaddr *)&sa, sizeof sa), 0);
+    ck_assert_int_eq(listen(fd, 4), 0);
+    return fd;
+}
+
+static void fake_unix_cleanup(int lfd)
+{
+    close(lfd);
+    unlink(g_path);
+    rmdir(g_dir);
+}
+
+static int accept_within(int lfd, int ms)
+{
+    struct pollfd pfd = { .fd = lfd, .events = POLLIN };
+    ck_assert_int_eq(poll(&pfd, 1, ms), 1);
+    return accept(lfd, NULL, NULL);
+}
+
+/* Read one message from a stream within ms. */
+static void stream_recv(int fd, tcw_msg *out, int ms)
+{
+    static tcw_stream st;
+    static int init;
+    if (!init) {
+        tcw_stream_init(&st);
+        init = 1;
+    }
+    int64_t end = now_ms() + ms;
+    for (;;) {
+        int rc = tcw_stream_next(&st, out);
+        ck_assert_int_ge(rc, 0);
+        if (rc == 1)
+            return;
+        ck_assert_int_lt(now_ms(), end);
+        struct pollfd pfd = { .fd = fd, .events = POLLIN };
+        if (poll(&pfd, 1, 50) == 1) {
+            size_t space;
+            uint8_t *dst = tcw_stream_space(&st, &space);
+            ssize_t n = read(fd, dst, space);
+            ck_assert_int_gt(n, 0);
+            tcw_stream_commit(&st, (size_t)n);
+        }
+    }
+}
+
+static size_t hello_status_poses(uint8_t *buf, size_t cap, int nposes, int raw)
+{
+    tcw_msg m[16];
+    tcw_msg_init(&m[0], TCW_HELLO, 1);
+    m[0].u.hello.caps = TCW_CAP_RAW | TCW_CAP_CONTROL;
+    snprintf(m[0].u.hello.version, sizeof m[0].u.hello.version, "fake 1.0");
+    snprintf(m[0].u.hello.node, sizeof m[0].u.hello.node, "testhost");
+    m[1] = make_status(2);
+    for (int i = 0; i < nposes; i++)
+        m[2 + i] = make_pose((uint16_t)(i % 2), (uint32_t)(3 + i), 10.0 + i, raw);
+    return pack(buf, cap, m, 2 + nposes);
+}
+
+START_TEST(unix_stream_session)
+{
+    int lfd = fake_unix_listen();
+    tcc *cl = NULL;
+    ck_assert_int_eq(tcc_open_unix(g_path, &cl), 0);
+    ck_assert_int_eq(tcc_state(cl), TCC_STREAM);
+    ck_assert_int_eq(tcc_timeout_ms(cl), -1);
+    int sfd = accept_within(lfd, 1000);
+    ck_assert_int_ge(sfd, 0);
+
+    uint8_t buf[2048];
+    size_t n = hello_status_poses(buf, sizeof buf, 4, 1);
+    /* the stream arrives in awkward pieces: 1 byte, then a cut inside a POSE, then the rest */
+    tcw_msg got[8];
+    ck_assert_int_eq(write(sfd, buf, 1), 1);
+    ck_assert_int_eq(tcc_next(cl, &got[0], 50), 0);
+    ck_assert_int_eq(write(sfd, buf + 1, 200), 200);
+    ck_assert_int_eq(write(sfd, buf + 201, n - 201), (ssize_t)(n - 201));
+    ck_assert_int_eq(drain(cl, got, 6, 1000), 6);
+    ck_assert_uint_eq(got[0].type, TCW_HELLO);
+    ck_assert_str_eq(got[0].u.hello.node, "testhost");
+    ck_assert_uint_eq(got[1].type, TCW_STATUS);
+    ck_assert_uint_eq(got[1].u.status.calib_id, 0x1234abcd);
+    for (int i = 0; i < 4; i++) {
+        ck_assert_uint_eq(got[2 + i].type, TCW_POSE);
+        ck_assert(got[2 + i].u.pose.pose.p.x == 10.0 + i);
+        ck_assert(got[2 + i].u.pose.raw.p.x == 10.125 + i);
+    }
+
+    /* client -> daemon: options and control, with the seq it reports */
+    ck_assert_int_eq(tcc_set_options(cl, TCW_OPT_RAW), 0);
+    tcw_msg c;
+    uint32_t seq = 0;
+    tcw_msg_init(&c, TCW_SET_LEVEL, 0);
+    c.u.set_level.level = 3;
+    ck_assert_int_eq(tcc_send_control(cl, &c, &seq), 0);
+    tcw_msg r;
+    stream_recv(sfd, &r, 1000);
+    ck_assert_uint_eq(r.type, TCW_SUBSCRIBE);
+    ck_assert_uint_eq(r.u.subscribe.options, TCW_OPT_RAW);
+    stream_recv(sfd, &r, 1000);
+    ck_assert_uint_eq(r.type, TCW_SET_LEVEL);
+    ck_assert_uint_eq(r.u.set_level.level, 3);
+    ck_assert_uint_eq(r.seq, seq);
+    /* an invalid control message is refused before it leaves */
+    c.u.set_level.level = 7;
+    ck_assert_int_eq(tcc_send_control(cl, &c, NULL), TCW_ERR_ARG);
+
+    /* a corrupt length breaks the stream for good */
+    uint8_t bad[12] = { 0x7f, 0xff, 0xff, 0xff };
+    ck_assert_int_eq(write(sfd, bad, sizeof bad), 12);
+    ck_assert_int_eq(tcc_next(cl, &got[0], 500), TCC_ERR_PROTO);
+    tcc_close(cl);
+    close(sfd);
+
+    /* the daemon closing is reported as such */
+    ck_assert_int_eq(tcc_open_unix(g_path, &cl), 0);
+    sfd = accept_within(lfd, 1000);
+    close(sfd);
+    ck_assert_int_eq(tcc_next(cl, &got[0], 1000), TCC_ERR_CLOSED);
+    tcc_close(cl);
+    fake_unix_cleanup(lfd);
+    ck_assert_int_eq(tcc_open_unix(g_path, &cl), TCC_ERR_SYS); /* nobody listening */
+}
+END_TEST
+
+/* ---- the real tcal-listen against the fake daemon ---- */
+
+static pid_t spawn_listen(char *const argv[], int *out_fd)
+{
+    int p[2];
+    ck_assert_int_eq(pipe(p), 0);
+    pid_t pid = fork();
+    ck_assert_int_ge(pid, 0);
+    if (pid == 0) {
+        dup2(p[1], 1);
+        close(p[0]);
+        close(p[1]);
+        execv(argv[0], argv);
+        _exit(127);
+    }
+    close(p[1]);
+    *out_fd = p[0];
+    return pid;
+}
+
+static size_t read_all(int fd, char *buf, size_t cap, int ms)
+{
+    size_t n = 0;
+    int64_t end = now_ms() + ms;
+    while (n + 1 < cap && now_ms() < end) {
+        struct pollfd pfd = { .fd = fd, .events = POLLIN };
+        if (poll(&pfd, 1, 50) != 1)
+            continue;
+        ssize_t r = read(fd, buf + n, cap - 1 - n);
+        if (r <= 0)
+            break;
+        n += (size_t)r;
+    }
+    buf[n] = '\0';
+    return n;
+}
+
+static int wait_exit(pid_t pid, int ms)
+{
+    int st;
+    int64_t end = now_ms() + ms;
+    while (now_ms() < end) {
+        if (waitpid(pid, &st, WNOHANG) == pid)
+            return WIFEXITED(st) ? WEXITSTATUS(st) : 128;
+        usleep(10000);
+    }
+    kill(pid, SIGKILL);
+    waitpid(pid, &st, 0);
+    return -1;
+}
+
+/* Check CSV text: header, then rows whose values are the fake's poses. */
+static void check_csv(const char *text, int nrows, int raw)
+{
+    char *copy = strdup(text), *save = NULL;
+    char *line = strtok_r(copy, "\n", &save);
+    ck_assert_ptr_nonnull(line);
+    static const char want_header[] =
+        "sensor,frame,t_device,t_mono_ns,t_real_ns,x,y,z,qw,qx,qy,qz,level,region,flags";
+    ck_assert_msg(!strncmp(line, want_header, strlen(want_header)), "header: %s", line);
+    ck_assert_int_eq(strstr(line, "raw_qz") != NULL, raw);
+    for (int i = 0; i < nrows; i++) {
+        line = strtok_r(NULL, "\n", &save);
+        ck_assert_msg(line != NULL, "row %d missing", i);
+        unsigned sensor, frame, level, flags;
+        unsigned long long tdev;
+        long long tmono, treal;
+        double x, y, z, qw, qx, qy, qz, rx = 0;
+        char region[16];
+        int k = sscanf(line, "%u,%u,%llu,%lld,%lld,%lf,%lf,%lf,%lf,%lf,%lf,%lf,%u,%15[a-z],%u,%lf",
+                       &sensor, &frame, &tdev, &tmono, &treal, &x, &y, &z, &qw, &qx, &qy, &qz,
+                       &level, region, &flags, &rx);
+        ck_assert_int_eq(k, raw ? 16 : 15);
+        tcw_msg want = make_pose((uint16_t)(i % 2), (uint32_t)(3 + i), 10.0 + i, raw);
+        ck_assert_uint_eq(sensor, want.u.pose.sensor);
+        ck_assert_uint_eq(frame, 77);
+        ck_assert_uint_eq(tdev, 1234);
+        ck_assert_int_eq(tmono, want.u.pose.t_mono_ns);
+        ck_assert_int_eq(treal, want.u.pose.t_real_ns);
+        ck_assert(x == want.u.pose.pose.p.x && y == -2.5 && z == 3.25);
+        ck_assert(qw == 0.5 && qx == 0.5 && qy == -0.5 && qz == 0.5);
+        ck_assert_uint_eq(level, 2);
+        ck_assert_str_eq(region, "shell");
+        ck_assert_uint_eq(flags, want.u.pose.flags);
+        if (raw)
+            ck_assert(rx == want.u.pose.raw.p.x);
+    }
+    ck_assert_ptr_null(strtok_r(NULL, "\n", &save)); /* exactly --count rows */
+    free(copy);
+}
+
+START_TEST(tcal_listen_unix_csv)
+{
+    int lfd = fake_unix_listen();
+    char bin[512];
+    snprintf(bin, sizeof bin, "%s/tcal-listen", TRACKCAL_BIN_DIR);
+    char *argv[] = { bin, "--unix", g_path, "--csv", "--count", "3", "--timeout", "5", NULL };
+    int out;
+    pid_t pid = spawn_listen(argv, &out);
+    int sfd = accept_within(lfd, 3000);
+    ck_assert_int_ge(sfd, 0);
+    uint8_t buf[2048];
+    size_t n = hello_status_poses(buf, sizeof buf, 5, 0);
+    ck_assert_int_eq(write(sfd, buf, n), (ssize_t)n);
+    char text[8192];
+    read_all(out, text, sizeof text, 3000);
+    ck_assert_int_eq(wait_exit(pid, 3000), 0);
+    check_csv(text, 3, 0);
+    close(out);
+    close(sfd);
+    fake_unix_cleanup(lfd);
+}
+END_TEST
+
+START_TEST(tcal_listen_udp_raw_csv)
+{
+    fake_udp f;
+    fake_udp_open(&f);
+    char bin[512], hp[64];
+    snprintf(bin, sizeof bin, "%s/tcal-listen", TRACKCAL_BIN_DIR);
+    snprintf(hp, sizeof hp, "127.0.0.1:%u", f.port);
+    char *argv[] = { bin, "--udp", hp, "--csv", "--raw", "--count", "2", "--timeout", "5", NULL };
+    int out;
+    pid_t pid = spawn_listen(argv, &out);
+    tcw_msg m;
+    ck_assert(fake_udp_recv(&f, &m, 3000));
+    ck_assert_uint_eq(m.type, TCW_SUBSCRIBE);
+    ck_assert(m.u.subscribe.options & TCW_OPT_RAW);
+    uint64_t cookie = peer_cookie(&f, 3);
+    send_challenge(&f, m.u.subscribe.nonce, cookie);
+    ck_assert(fake_udp_recv(&f, &m, 3000));
+    ck_assert_uint_eq(m.type, TCW_SUBSCRIBE_CONFIRM);
+    ck_assert_uint_eq(m.u.confirm.cookie, cookie);
+    send_subscribed(&f, m.u.confirm.nonce, 5000, TCW_OPT_RAW, 1);
+    tcw_msg poses[2] = { make_pose(0, 0, 10.0, 1), make_pose(1, 0, 11.0, 1) };
+    poses[0].u.pose.t_mono_ns = 5000000003LL;
+    poses[1].u.pose.t_mono_ns = 5000000004LL;
+    poses[0].u.pose.t_real_ns = 1765630000000000003LL;
+    poses[1].u.pose.t_real_ns = 1765630000000000004LL;
+    fake_udp_send(&f, poses, 2);
+    char text[8192];
+    read_all(out, text, sizeof text, 3000);
+    ck_assert_int_eq(wait_exit(pid, 3000), 0);
+    check_csv(text, 2, 1);
+    /* it unsubscribed on the way out */
+    ck_assert(fake_udp_recv(&f, &m, 1000));
+    ck_assert_uint_eq(m.type, TCW_UNSUBSCRIBE);
+    ck_assert_uint_eq(m.u.unsubscribe.cookie, cookie);
+    close(out);
+    close(f.fd);
+}
+END_TEST
+
+START_TEST(tcal_listen_status_and_timeout)
+{
+    int lfd = fake_unix_listen();
+    char bin[512];
+    snprintf(bin, sizeof bin, "%s/tcal-listen", TRACKCAL_BIN_DIR);
+    char *argv[] = { bin, "--unix", g_path, "--status", "--timeout", "3", NULL };
+    int out;
+    pid_t pid = spawn_listen(argv, &out);
+    int sfd = accept_within(lfd, 3000);
+    uint8_t buf[2048];
+    size_t n = hello_status_poses(buf, sizeof buf, 0, 0);
+    ck_assert_int_eq(write(sfd, buf, n), (ssize_t)n);
+    char text[4096];
+    read_all(out, text, sizeof text, 3000);
+    ck_assert_int_eq(wait_exit(pid, 3000), 0);
+    ck_assert_msg(strstr(text, "streaming") && strstr(text, "0x1234abcd") && strstr(text, "fake-cal"),
+                  "status output: %s", text);
+    close(out);
+    close(sfd);
+    /* no poses before the timeout: exit status 1 */
+    char *argv2[] = { bin, "--unix", g_path, "--count", "1", "--timeout", "0.3", NULL };
+    pid = spawn_listen(argv2, &out);
+    sfd = accept_within(lfd, 3000);
+    read_all(out, text, sizeof text, 1500);
+    ck_assert_int_eq(wait_exit(pid, 3000), 1);
+    close(out);
+    close(sfd);
+    fake_unix_cleanup(lfd);
+}
+END_TEST
+
+static Suite *client_suite(void)
+{
+    Suite *s = suite_create("client");
+    TCase *tc = tcase_create("fake-daemon");
+    tcase_set_timeout(tc, 20);
+    tcase_add_test(tc, udp_handshake_and_poses);
+    tcase_add_test(tc, udp_resends_unanswered_subscribe);
+    tcase_add_test(tc, udp_lease_renewal_and_stale_cookie);
+    tcase_add_test(tc, udp_refusals);
+    tcase_add_test(tc, udp_garbage_and_gaps);
+    tcase_add_test(tc, unix_stream_session);
+    tcase_add_test(tc, tcal_listen_unix_csv);
+    tcase_add_test(tc, tcal_listen_udp_raw_csv);
+    tcase_add_test(tc, tcal_listen_status_and_timeout);
+    suite_add_tcase(s, tc);
+    return s;
+}
+
+int main(void)
+{
+    signal(SIGPIPE, SIG_IGN);
+    SRunner *sr = srunner_create(client_suite());
+    srunner_run_all(sr, CK_NORMAL);
+    int failed = srunner_ntests_failed(sr);
+    srunner_free(sr);
+    return failed ? 1 : 0;
+}
