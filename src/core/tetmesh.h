@@ -6,6 +6,18 @@
  * shell is on (ext dims l+2, m+2, n+2). Vertex (i,j,k) of the extended lattice has index
  * i + L*(j + M*k) with L, M the extended dims. Cells are split into 5 tetrahedra with a
  * parity that alternates from cell to cell so shared faces agree.
+ *
+ * Cell split: with (i,j,k) the cell's grid (unextended) index, s = (i+j+k+parity) & 1.
+ * s = 0 puts the central tet on the odd corners {100,010,001,111} (corner bits dx,dy,dz),
+ * s = 1 on the even corners {000,110,101,011}; the four others are each remaining corner
+ * with its three edge neighbours. Shell cells continue the same alternation, so the inner
+ * tets are the same with or without the shell. Tets are stored cell by cell (cell index
+ * ascending, 5 per cell), vertices ordered so the ideal (regular lattice) volume is positive.
+ *
+ * Orientation: sigma = sign of the total signed volume of the inner tets on the correct
+ * positions (tracked + err), which form a regular lattice. A tet whose tracked signed volume
+ * has the sign opposite to sigma is inverted (the warp folded its cell); one whose 3x3 edge
+ * matrix is not invertible (tc_m3_inverse fails) is degenerate and never found by a lookup.
  */
 #ifndef TC_TETMESH_H
 #define TC_TETMESH_H
@@ -14,7 +26,7 @@
 #include <stdint.h>
 
 /* Per-tet flags. */
-enum { TC_TET_SHELL = 1u << 0, TC_TET_INVERTED = 1u << 1 };
+enum { TC_TET_SHELL = 1u << 0, TC_TET_INVERTED = 1u << 1, TC_TET_DEGENERATE = 1u << 2 };
 
 typedef struct {
     int dim[3];          /* extended vertex lattice dims */
@@ -40,29 +52,38 @@ typedef struct {
 
 /* Build from grid data already transformed by level 1. dim = grid dims (>= 2 each),
  * tracked/err/qerr are per grid point (index i + l*(j + m*k)); qerr may be NULL (then
- * identity). shell_scale: shell thickness in cells. Allocates; tc_tetmesh_fini frees. */
+ * identity). shell_scale: shell thickness in cells (> 0, used when shell = 1).
+ * Returns TC_OK, TC_ERR_ARG (NULL pointers, bad parity/shell_scale), TC_ERR_GRID (dims,
+ * non-finite data, no usable tet) or TC_ERR_NOMEM. Allocates; tc_tetmesh_fini frees
+ * (also safe on a zeroed or failed mesh). */
 int tc_tetmesh_build(const int dim[3], const tc_vec3 *tracked, const tc_vec3 *err,
                      const tc_quat *qerr, int parity, int shell, double shell_scale,
                      tc_tetmesh *out_mesh);
 void tc_tetmesh_fini(tc_tetmesh *mesh);
 
 /* Tet containing p (barycentric weights >= -tol), or -1. Deterministic: among several
- * containing tets (folded mesh), the lowest-index non-inverted one, else the lowest.
- * out_w gets the 4 weights. No allocation. */
+ * containing tets (folded mesh, or p on a shared face), the lowest-index non-inverted one,
+ * else the lowest. Gives the same answer as a linear search over all tets for
+ * 0 <= tol <= TC_TET_PAD / 4 (tet boxes are padded by TC_TET_PAD of their size in the
+ * index). out_w gets the 4 weights. No allocation. */
 int tc_tetmesh_locate(const tc_tetmesh *mesh, tc_vec3 p, double tol, double out_w[4]);
 
-/* Correction at p (eq. 6): returns the tet index or -1 (outside: dp = 0, dq = identity).
- * out_region: TC_REGION_GRID / SHELL / OUTSIDE; out_folded: tet is inverted. */
+/* Correction at p (eq. 6), located with TC_TET_TOL: returns the tet index or -1 (outside:
+ * dp = 0, dq = identity). out_region: TC_REGION_GRID / SHELL / OUTSIDE; out_folded: tet is
+ * inverted. out_region and out_folded may be NULL. No allocation. */
 int tc_tetmesh_correct(const tc_tetmesh *mesh, tc_vec3 p, tc_vec3 *out_dp, tc_quat *out_dq,
                        int *out_region, int *out_folded);
 
-/* Number of grid cells (unextended indices) containing an inverted tet; writes up to max
- * (i,j,k) triples. */
+/* Number of grid cells (unextended indices, shell cells excluded) containing an inverted
+ * tet; writes up to max (i,j,k) triples in ascending cell order. */
 int tc_tetmesh_folded_cells(const tc_tetmesh *mesh, int (*out_cells)[3], int max);
 
-/* Rebuild the voxel index from vert/tet (used after loading a blob, and by build). */
+/* Rebuild the voxel index from vert/tet/tflags (degenerate tets are left out); used after
+ * loading a blob, and by build. Replaces any previous index. Returns TC_OK, TC_ERR_FORMAT
+ * (a tet vertex index out of range, a non-finite vertex, no indexable tet) or TC_ERR_NOMEM. */
 int tc_tetmesh_index(tc_tetmesh *mesh);
 
 #define TC_TET_TOL 1e-9
+#define TC_TET_PAD 1e-6
 
 #endif
