@@ -457,7 +457,8 @@ START_TEST(test_startup_sequence)
     static const char expect2[] = "c\x19\003f" "O1,2,11,0\r" "U\003C";
     ck_assert_uint_eq(lg.n, sizeof(expect2) - 1);
     ck_assert_mem_eq(lg.log, expect2, sizeof(expect2) - 1);
-    ck_assert_int_ge(lg.end - 5, INT64_C(10000000000));
+    ck_assert_int_ge(lg.end - 5, t.reinit_ns);
+    ck_assert_int_ge(t.reinit_ns, INT64_C(10000000000)); /* "many seconds" */
 
     uint8_t sd[1];
     ck_assert_uint_eq(tcd_fastrak_shutdown_bytes(sd), 1);

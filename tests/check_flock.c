@@ -110,11 +110,28 @@ START_TEST(test_encode_layout)
     ck_assert_double_eq_tol(sheet_word(rec + 0) * 144.0 / 32768.0, 72.0, 144.0 / 16384.0);
     ck_assert_double_eq_tol(sheet_word(rec + 2) * 144.0 / 32768.0, -36.0, 144.0 / 16384.0);
     ck_assert_double_eq_tol(sheet_word(rec + 4) * 144.0 / 32768.0, 9.0, 144.0 / 16384.0);
-    /* The device sends the conjugate (base->sensor) quaternion, W first (VRPN conjugates on read). */
+    /* Quaternion W first, as is (current VRPN default) ... */
+    ck_assert_double_eq_tol(sheet_word(rec + 6) / 32768.0, 0.5, 1.0 / 16384.0);
+    ck_assert_double_eq_tol(sheet_word(rec + 8) / 32768.0, 0.5, 1.0 / 16384.0);
+    ck_assert_double_eq_tol(sheet_word(rec + 10) / 32768.0, 0.5, 1.0 / 16384.0);
+    ck_assert_double_eq_tol(sheet_word(rec + 12) / 32768.0, 0.5, 1.0 / 16384.0);
+    /* ... or conjugated with invert_quat (old VRPN behaviour), and decoded back. */
+    c.invert_quat = 1;
+    ck_assert_uint_eq(tcd_flock_encode(&c, 3, &p, rec), 15);
     ck_assert_double_eq_tol(sheet_word(rec + 6) / 32768.0, 0.5, 1.0 / 16384.0);
     ck_assert_double_eq_tol(sheet_word(rec + 8) / 32768.0, -0.5, 1.0 / 16384.0);
     ck_assert_double_eq_tol(sheet_word(rec + 10) / 32768.0, -0.5, 1.0 / 16384.0);
     ck_assert_double_eq_tol(sheet_word(rec + 12) / 32768.0, -0.5, 1.0 / 16384.0);
+    {
+        tcd_flock_lexer lx;
+        tcd_flock_lexer_init(&lx, &c);
+        tcd_record r;
+        size_t n = 0;
+        tcd_flock_feed(&lx, rec, 15, &r, 1, &n);
+        ck_assert_uint_eq(n, 1);
+        ck_assert_double_eq_tol(r.pose.q.x, 0.5, 2.0 / 8192.0);
+    }
+    c.invert_quat = 0;
 
     /* Addresses outside the configured birds (2..4 with the controller) are refused. */
     ck_assert_uint_eq(tcd_flock_encode(&c, 1, &p, rec), 0);

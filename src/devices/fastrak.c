@@ -236,7 +236,7 @@ void tcd_fastrak_timing_default(tcd_fastrak_timing *out_t)
 {
     memset(out_t, 0, sizeof(*out_t));
     out_t->reinit = 0;
-    out_t->reinit_ns = 10 * NS_PER_S;
+    out_t->reinit_ns = 20 * NS_PER_S; /* VRPN waits 20 s after ^Y */
     out_t->stop_ns = 200 * NS_PER_MS;
     out_t->cmd_gap_ns = 50 * NS_PER_MS;
     out_t->check_status = 1;

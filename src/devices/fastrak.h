@@ -72,7 +72,7 @@ const char *tcd_fastrak_bad_name(int reason);
 
 typedef struct {
     int reinit;               /* send ^Y and wait reinit_ns */
-    int64_t reinit_ns;        /* ~10 s */
+    int64_t reinit_ns;        /* ~20 s (the public VRPN driver's wait) */
     int64_t stop_ns;          /* after 'c', let output drain (~200 ms) */
     int64_t cmd_gap_ns;       /* between configuration commands (~50 ms) */
     int check_status;         /* send 'S' and check the reply */

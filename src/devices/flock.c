@@ -112,8 +112,9 @@ size_t tcd_flock_encode(const tcd_flock_cfg *cfg, int address, const tc_pose *po
     if (!tc_v3_finite(pose->p) || !tc_q_finite(pose->q) || tc_q_norm(pose->q) < 1e-9)
         return 0;
 
-    /* device quaternion = conjugate of sensor->base */
-    tc_quat q = tc_q_conj(tc_q_normalize(pose->q));
+    tc_quat q = tc_q_normalize(pose->q);
+    if (cfg->invert_quat)
+        q = tc_q_conj(q);
     int16_t w[7] = {
         to_word(pose->p.x / cfg->range_in), to_word(pose->p.y / cfg->range_in),
         to_word(pose->p.z / cfg->range_in), to_word(q.w), to_word(q.x), to_word(q.y), to_word(q.z),
@@ -220,7 +221,9 @@ static int decode_candidate(tcd_flock_lexer *lx, tcd_record *rec)
 
     rec->sensor = sensor;
     rec->pose.p = p;
-    rec->pose.q = tc_q_conj(tc_q(q.w / norm, q.x / norm, q.y / norm, q.z / norm));
+    rec->pose.q = tc_q(q.w / norm, q.x / norm, q.y / norm, q.z / norm);
+    if (cfg->invert_quat)
+        rec->pose.q = tc_q_conj(rec->pose.q);
     rec->flags = 0;
     lx->stats.records_ok++;
     lx->stats.bytes_record += lx->n;

@@ -8,10 +8,12 @@
  * Wire facts (see /work/shared/reference/flock-of-birds.md): POSITION/QUATERNION
  * records of 14 bytes, 15 in group mode (trailing FBB address byte). Seven
  * 14-bit words, LS byte first; bit 7 is set on byte 0 only (phasing bit).
- * The device reports the quaternion that rotates the base axes onto the sensor
- * axes, i.e. the conjugate of our sensor->base convention (the public VRPN
- * driver conjugates it too); the encoder and the lexer do that conversion, so
- * tc_pose values on both sides of the wire use the trackcal convention.
+ * Quaternion convention: by default the device quaternion is taken as our
+ * sensor->base rotation, as the current public VRPN driver does. Old VRPN
+ * versions conjugated it unconditionally (an artefact of mounting the
+ * transmitter in the wrong hemisphere, per VRPN's comments); cfg.invert_quat
+ * selects that behaviour. Encoder and lexer apply the same convention, so an
+ * emulator built on tcd_flock_encode() round-trips either way.
  */
 #ifndef TCD_FLOCK_H
 #define TCD_FLOCK_H
@@ -44,6 +46,7 @@ typedef struct {
     double quat_tol;   /* reject a record when | |q| - 1 | >= quat_tol */
     double jump_in;    /* reject a jump larger than this between consecutive
                         * samples of one sensor, inches; 0 = off */
+    int invert_quat;   /* device quaternion is base->sensor: conjugate it (default 0) */
 } tcd_flock_cfg;
 
 /* One bird, no controller, no group mode, 36 in, forward hemisphere, tol 0.05. */
@@ -163,7 +166,8 @@ typedef struct {
 
 int tcd_flock_startup_init(tcd_flock_startup *sm, const tcd_flock_cfg *cfg,
                            const tcd_flock_timing *t);
-/* Tell the machine the port has no modem control: skip the RTS waits. */
+/* Tell the machine the port has no modem control: skip the RTS waits. The
+ * deadline of the action just returned is stale then: call step again now. */
 void tcd_flock_startup_no_rts(tcd_flock_startup *sm);
 /* Advance. rx/rxlen: bytes received since the last call (may be NULL/0).
  * Fills *out (always) and returns enum tcd_step. After DONE the lexer should be
