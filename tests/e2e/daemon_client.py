@@ -1,0 +1,369 @@
+#!/usr/bin/env python3
+"""Test client for trackcald's e2e tests: a stdlib-only decoder of the tcw protocol written
+from proto/PROTOCOL.md (independent of the C codec), plus a sd_notify listener.
+
+Each subcommand checks what it is told to and exits 1 with one line on stderr if a check
+fails, so the shell tests stay short.
+
+  unix PATH --seconds S [--min-poses N] [--expect-calib ID] [--same-calib] [--max-gap-ms MS]
+  udp HOST PORT --seconds S [--min-poses N]
+  udp-abuse HOST PORT
+  hold PATH --seconds S          connect and never read
+  notify PATH --seconds S --expect READY=1 [--expect ...]   (PATH may start with '@')
+  free-port
+"""
+import argparse
+import json
+import math
+import os
+import socket
+import struct
+import sys
+import time
+
+HDR = struct.Struct(">IHBBI")
+T_HELLO, T_ERROR, T_ACK, T_POSE, T_STATUS = 0x0001, 0x0002, 0x0003, 0x0101, 0x0102
+T_SUBSCRIBE, T_CHALLENGE, T_CONFIRM, T_SUBSCRIBED, T_UNSUB = 0x0201, 0x0202, 0x0203, 0x0204, 0x0205
+T_RELOAD, T_GET_STATUS, T_SET_LEVEL = 0x0301, 0x0302, 0x0303
+
+
+def fail(msg):
+    print("daemon_client: FAIL: " + msg, file=sys.stderr)
+    sys.exit(1)
+
+
+def msg(mtype, seq, payload=b""):
+    return HDR.pack(12 + len(payload), mtype, 1, 0, seq) + payload
+
+
+def str8(buf, off):
+    n = buf[off]
+    return buf[off + 1:off + 1 + n].decode("utf-8"), off + 1 + n
+
+
+def decode_pose(p):
+    if len(p) < 92:
+        fail("POSE payload %d < 92" % len(p))
+    frame, sensor, level, region, flags = struct.unpack_from(">IHBBH", p, 0)
+    t_dev, t_mono, t_real = struct.unpack_from(">Qqq", p, 12)
+    vals = struct.unpack_from(">7d", p, 36)
+    d = dict(frame=frame, sensor=sensor, level=level, region=region, flags=flags, t_mono=t_mono,
+             t_real=t_real, pos=vals[:3], quat=vals[3:])
+    if flags & 0x8000:
+        if len(p) < 148:
+            fail("POSE with RAW flag but payload %d < 148" % len(p))
+        raw = struct.unpack_from(">7d", p, 92)
+        d["raw_pos"], d["raw_quat"] = raw[:3], raw[3:]
+    return d
+
+
+def decode_status(p):
+    state, level, nsensors, calib_id = struct.unpack_from(">BBHI", p, 0)
+    ok, dropped, bdropped, resyncs, lost, t_real = struct.unpack_from(">QQQQQq", p, 8)
+    (rate,) = struct.unpack_from(">d", p, 56)
+    off = 64
+    strs = []
+    for _ in range(5):
+        s, off = str8(p, off)
+        strs.append(s)
+    return dict(state=state, level=level, nsensors=nsensors, calib_id=calib_id, records_ok=ok,
+                records_dropped=dropped, bytes_dropped=bdropped, resyncs=resyncs, msgs_lost=lost,
+                rate=rate, units=strs[0], calib_name=strs[1], device=strs[2], state_text=strs[3],
+                version=strs[4])
+
+
+def split_messages(buf):
+    """Yield (type, seq, payload) for complete messages; return the remainder."""
+    out = []
+    off = 0
+    while len(buf) - off >= 12:
+        length, mtype, vmaj, vmin, seq = HDR.unpack_from(buf, off)
+        if length < 12 or length > 4096:
+            fail("bad length %d in stream" % length)
+        if len(buf) - off < length:
+            break
+        if vmaj != 1:
+            fail("major version %d" % vmaj)
+        out.append((mtype, seq, bytes(buf[off + 12:off + length])))
+        off += length
+    return out, buf[off:]
+
+
+def check_pose(d):
+    if not all(math.isfinite(v) for v in d["pos"] + d["quat"]):
+        fail("non-finite pose %r" % (d,))
+    n = math.sqrt(sum(v * v for v in d["quat"]))
+    if abs(n - 1) > 1e-3:
+        fail("non-unit quaternion (norm %.6f) in %r" % (n, d))
+    if d["level"] > 3 or d["region"] > 2:
+        fail("level/region out of range in %r" % (d,))
+
+
+class Stats:
+    def __init__(self):
+        self.types = {}
+        self.poses = []
+        self.status = []
+        self.last_seq = None
+        self.seq_gaps = 0
+        self.max_gap_s = 0.0
+        self.last_pose_t = None
+
+    def add(self, mtype, seq, payload, now):
+        self.types[mtype] = self.types.get(mtype, 0) + 1
+        if self.last_seq is not None and seq != (self.last_seq + 1) & 0xFFFFFFFF:
+            self.seq_gaps += 1
+        self.last_seq = seq
+        if mtype == T_POSE:
+            d = decode_pose(payload)
+            check_pose(d)
+            if self.poses and d["frame"] < self.poses[-1]["frame"]:
+                fail("frame counter went back: %d after %d" % (d["frame"], self.poses[-1]["frame"]))
+            self.poses.append(d)
+            if self.last_pose_t is not None:
+                self.max_gap_s = max(self.max_gap_s, now - self.last_pose_t)
+            self.last_pose_t = now
+        elif mtype == T_STATUS:
+            self.status.append(decode_status(payload))
+
+
+def cmd_unix(a):
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(a.path)
+    s.settimeout(0.2)
+    st = Stats()
+    buf = b""
+    end = time.monotonic() + a.seconds
+    first = True
+    while time.monotonic() < end:
+        try:
+            chunk = s.recv(65536)
+        except socket.timeout:
+            continue
+        if not chunk:
+            fail("daemon closed the connection")
+        buf += chunk
+        msgs, buf = split_messages(buf)
+        for mtype, seq, payload in msgs:
+            if first:
+                if mtype != T_HELLO:
+                    fail("first message is 0x%04x, not HELLO" % mtype)
+                first = False
+            st.add(mtype, seq, payload, time.monotonic())
+    s.close()
+    report(st, a)
+
+
+def report(st, a):
+    ids = sorted({x["calib_id"] for x in st.status})
+    summary = dict(poses=len(st.poses), status=len(st.status), seq_gaps=st.seq_gaps,
+                   calib_ids=["%08x" % i for i in ids], max_gap_ms=round(st.max_gap_s * 1000, 1),
+                   levels=sorted({p["level"] for p in st.poses}),
+                   lost=[x["msgs_lost"] for x in st.status][-1:] or [0],
+                   dropped=max([x["records_dropped"] for x in st.status] or [0]),
+                   states=sorted({x["state"] for x in st.status}))
+    print(json.dumps(summary))
+    if len(st.poses) < a.min_poses:
+        fail("only %d poses (wanted >= %d)" % (len(st.poses), a.min_poses))
+    if not st.status:
+        fail("no STATUS received")
+    if getattr(a, "no_gaps", False) and st.seq_gaps:
+        fail("%d sequence gaps" % st.seq_gaps)
+    if a.expect_calib and ids != [int(a.expect_calib, 16)]:
+        fail("calibration ids %s, expected only %s" % (summary["calib_ids"], a.expect_calib))
+    if a.max_gap_ms and st.max_gap_s * 1000 > a.max_gap_ms:
+        fail("pose stream interrupted for %.0f ms (max %d)" % (st.max_gap_s * 1000, a.max_gap_ms))
+    if a.expect_level is not None and summary["levels"] != [a.expect_level]:
+        fail("levels %s, expected [%d]" % (summary["levels"], a.expect_level))
+
+
+def udp_sock(host, port):
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.connect((host, port))
+    s.settimeout(1.0)
+    return s
+
+
+def recv_msgs(s, timeout=1.0):
+    s.settimeout(timeout)
+    try:
+        d = s.recv(65536)
+    except socket.timeout:
+        return None, []
+    msgs, rest = split_messages(d)
+    if rest:
+        fail("datagram with %d trailing bytes" % len(rest))
+    return d, msgs
+
+
+def subscribe(s, nonce, lease=3000, options=2):
+    req = msg(T_SUBSCRIBE, 1, struct.pack(">IIQ", lease, options, nonce) + bytes(16))
+    s.send(req)
+    d, msgs = recv_msgs(s)
+    if d is None:
+        fail("no CHALLENGE")
+    if len(d) > len(req):
+        fail("CHALLENGE datagram (%d bytes) larger than SUBSCRIBE (%d)" % (len(d), len(req)))
+    if len(msgs) != 1 or msgs[0][0] != T_CHALLENGE:
+        fail("expected one CHALLENGE, got %r" % ([m[0] for m in msgs],))
+    n, cookie = struct.unpack_from(">QQ", msgs[0][2], 0)
+    if n != nonce:
+        fail("CHALLENGE nonce mismatch")
+    return cookie
+
+
+def cmd_udp(a):
+    s = udp_sock(a.host, a.port)
+    nonce = 0x1122334455667788
+    cookie = subscribe(s, nonce)
+    # Nothing may stream before CONFIRM.
+    d, msgs = recv_msgs(s, 0.3)
+    if d is not None:
+        fail("daemon sent 0x%04x before CONFIRM" % msgs[0][0])
+    s.send(msg(T_CONFIRM, 2, struct.pack(">IIQQ", 3000, 2, nonce, cookie)))
+    st = Stats()
+    got_subscribed = False
+    end = time.monotonic() + a.seconds
+    renew_at = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        if time.monotonic() >= renew_at:
+            s.send(msg(T_CONFIRM, 3, struct.pack(">IIQQ", 3000, 2, nonce, cookie)))
+            renew_at = time.monotonic() + 1.0
+        d, msgs = recv_msgs(s, 0.2)
+        if d is not None and len(d) > 1472:
+            fail("datagram of %d bytes > 1472" % len(d))
+        for mtype, seq, payload in msgs:
+            if mtype == T_SUBSCRIBED:
+                lease, opts, n = struct.unpack_from(">IIQ", payload, 0)
+                if n != nonce or not (1000 <= lease):
+                    fail("bad SUBSCRIBED %r" % ((lease, opts, n),))
+                got_subscribed = True
+            st.add(mtype, seq, payload, time.monotonic())
+    if not got_subscribed:
+        fail("no SUBSCRIBED")
+    s.send(msg(T_UNSUB, 4, struct.pack(">Q", cookie)))
+    time.sleep(0.3)
+    while recv_msgs(s, 0.05)[0] is not None:
+        pass  # drain what was in flight
+    d, msgs = recv_msgs(s, 0.5)
+    if d is not None:
+        fail("still streaming after UNSUBSCRIBE")
+    report(st, a)
+
+
+def cmd_udp_abuse(a):
+    s = udp_sock(a.host, a.port)
+    # A short SUBSCRIBE earns no reply at all.
+    s.send(msg(T_SUBSCRIBE, 1, struct.pack(">IIQ", 0, 0, 5)))
+    if recv_msgs(s, 0.4)[0] is not None:
+        fail("reply to a short SUBSCRIBE")
+    # A CONFIRM with a forged cookie earns a fresh CHALLENGE, no larger than the request.
+    req = msg(T_CONFIRM, 2, struct.pack(">IIQQ", 3000, 0, 7, 0xdeadbeefdeadbeef))
+    s.send(req)
+    d, msgs = recv_msgs(s, 1.0)
+    if d is None or msgs[0][0] != T_CHALLENGE:
+        fail("forged cookie not answered by a CHALLENGE")
+    if len(d) > len(req):
+        fail("reply larger than the request")
+    if recv_msgs(s, 0.4)[0] is not None:
+        fail("daemon streams to an unconfirmed peer")
+    # Control from loopback: GET_STATUS answered by a STATUS.
+    s.send(msg(T_GET_STATUS, 3))
+    d, msgs = recv_msgs(s, 1.0)
+    if d is None or msgs[0][0] != T_STATUS:
+        fail("GET_STATUS over loopback UDP not answered")
+    # Garbage is ignored, the daemon keeps answering.
+    s.send(b"\xff" * 7)
+    s.send(HDR.pack(9000, T_SUBSCRIBE, 1, 0, 1) + bytes(40))
+    cookie = subscribe(s, 99)
+    print(json.dumps(dict(ok=True, cookie="%016x" % cookie)))
+
+
+def cmd_hold(a):
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    s.connect(a.path)
+    end = time.monotonic() + a.seconds
+    while time.monotonic() < end:
+        time.sleep(0.1)
+    # Now see whether the daemon hung up on us: read everything queued.
+    s.settimeout(0.5)
+    closed = False
+    try:
+        while True:
+            d = s.recv(1 << 20)
+            if not d:
+                closed = True
+                break
+    except (socket.timeout, ConnectionResetError):
+        pass
+    print(json.dumps(dict(closed_by_daemon=closed)))
+    if a.expect_closed and not closed:
+        fail("daemon did not disconnect the stalled client")
+
+
+def cmd_notify(a):
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    addr = "\0" + a.path[1:] if a.path.startswith("@") else a.path
+    s.bind(addr)
+    s.settimeout(0.2)
+    print("ready", flush=True)
+    got = []
+    end = time.monotonic() + a.seconds
+    want = list(a.expect)
+    while time.monotonic() < end and want:
+        try:
+            d = s.recv(4096).decode()
+        except socket.timeout:
+            continue
+        got.append(d)
+        for line in d.split("\n"):
+            if line in want:
+                want.remove(line)
+    print(json.dumps(dict(received=got)))
+    if want:
+        fail("never received %s (got %r)" % (want, got))
+
+
+def cmd_free_port(a):
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    print(s.getsockname()[1])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for name in ("unix", "udp"):
+        p = sub.add_parser(name)
+        if name == "unix":
+            p.add_argument("path")
+        else:
+            p.add_argument("host")
+            p.add_argument("port", type=int)
+        p.add_argument("--seconds", type=float, default=1.0)
+        p.add_argument("--min-poses", type=int, default=1)
+        p.add_argument("--expect-calib")
+        p.add_argument("--expect-level", type=int)
+        p.add_argument("--max-gap-ms", type=int, default=0)
+        p.add_argument("--no-gaps", action="store_true")
+    p = sub.add_parser("udp-abuse")
+    p.add_argument("host")
+    p.add_argument("port", type=int)
+    p = sub.add_parser("hold")
+    p.add_argument("path")
+    p.add_argument("--seconds", type=float, default=3)
+    p.add_argument("--expect-closed", action="store_true")
+    p = sub.add_parser("notify")
+    p.add_argument("path")
+    p.add_argument("--seconds", type=float, default=5)
+    p.add_argument("--expect", action="append", default=[])
+    sub.add_parser("free-port")
+    a = ap.parse_args()
+    {"unix": cmd_unix, "udp": cmd_udp, "udp-abuse": cmd_udp_abuse, "hold": cmd_hold,
+     "notify": cmd_notify, "free-port": cmd_free_port}[a.cmd](a)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Calibration reload: SIGHUP with a corrupt blob logs one line and keeps the old calibration
+# (pose stream uninterrupted, same calibration id in STATUS); a good new blob is swapped in;
+# RELOAD over the socket does the same.
+. "$(dirname "$0")/daemon_lib.sh"
+[ -x "$BIN/tcal-sim" ] && [ -x "$BIN/tcal-build" ] || fail "tcal-sim/tcal-build not built"
+"$BIN/tcal-sim" grid clean --samples 5 -o "$WORK/g1.csv"
+"$BIN/tcal-sim" grid clean --samples 5 --seed 9 -o "$WORK/g2.csv"
+"$BIN/tcal-build" -q "$WORK/g1.csv" -o "$WORK/a.tcal"
+"$BIN/tcal-build" -q "$WORK/g2.csv" -o "$WORK/b.tcal"
+id_a=$("$BIN/tcal-build" --info "$WORK/a.tcal" | awk '$1 == "id" {print $2}')
+id_b=$("$BIN/tcal-build" --info "$WORK/b.tcal" | awk '$1 == "id" {print $2}')
+[ -n "$id_a" ] && [ "$id_a" != "$id_b" ] || fail "need two different calibrations ($id_a, $id_b)"
+
+cp "$WORK/a.tcal" "$WORK/cal.tcal"
+SOCK=$WORK/t.sock
+start_daemon --device sim:clean,rate=100 --calibration "$WORK/cal.tcal" --level 3 --unix "$SOCK" --udp none
+wait_for_socket "$SOCK"
+
+# Corrupt the file in place (flip bytes in the middle), then SIGHUP while a client listens.
+python3 -c "
+import sys; p=sys.argv[1]; b=bytearray(open(p,'rb').read()); b[len(b)//2]^=0xff; b[len(b)//3]^=0x55
+open(p,'wb').write(b)" "$WORK/cal.tcal"
+( sleep 0.5; kill -HUP "$DAEMON_PID" ) &
+EXTRA_PIDS=$!
+out=$($PY unix "$SOCK" --seconds 1.5 --min-poses 100 --no-gaps --expect-calib "$id_a" --max-gap-ms 200 --expect-level 3) \
+    || fail "during corrupt reload: $out"
+echo "corrupt reload: $out"
+wait_for_log "calibration reload failed, keeping calibration $id_a"
+[ "$(grep -c 'calibration reload failed' "$WORK/daemon.log")" -eq 1 ] || fail "expected exactly one failure line"
+
+# Truncated file: same.
+head -c 1000 "$WORK/a.tcal" >"$WORK/cal.tcal"
+kill -HUP "$DAEMON_PID"
+wait_for_log "reload failed.*" 
+out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 30 --expect-calib "$id_a") || fail "after truncated reload: $out"
+
+# A good new file via RELOAD on the socket: the new id shows up.
+cp "$WORK/b.tcal" "$WORK/cal.tcal"
+if [ -x "$BIN/tcal-listen" ]; then
+    "$BIN/tcal-listen" --unix "$SOCK" --reload --timeout 5 | grep -q "ok: RELOAD" || fail "RELOAD not acknowledged"
+else
+    kill -HUP "$DAEMON_PID"
+fi
+wait_for_log "calibration reloaded: .* -> $id_b"
+out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 30 --expect-calib "$id_b") || fail "after good reload: $out"
+echo "good reload: $out"
+stop_daemon
+echo "PASS"

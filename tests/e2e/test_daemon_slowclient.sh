@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# A client that stops reading loses messages and is disconnected after client_timeout; another
+# client on the same daemon sees every message, without a gap or a stall.
+. "$(dirname "$0")/daemon_lib.sh"
+SOCK=$WORK/t.sock
+cat >"$WORK/slow.conf" <<CONF
+[unix]
+socket = $SOCK
+client_buffer = 8192
+client_timeout = 1
+[udp]
+listen = none
+CONF
+"$BIN/trackcald" --config "$WORK/slow.conf" --device sim:clean,sensors=4,rate=500 2>>"$WORK/daemon.log" &
+DAEMON_PID=$!
+wait_for_socket "$SOCK"
+$PY hold "$SOCK" --seconds 4 --expect-closed >"$WORK/hold.out" 2>&1 &
+EXTRA_PIDS=$!
+sleep 0.2
+out=$($PY unix "$SOCK" --seconds 3 --min-poses 4000 --no-gaps --max-gap-ms 200) || fail "reading client affected: $out"
+echo "reading client: $out"
+echo "$out" | grep -q '"lost": \[0\]' || fail "reading client lost messages: $out"
+wait "$EXTRA_PIDS" || fail "stalled client: $(cat "$WORK/hold.out")"
+EXTRA_PIDS=""
+cat "$WORK/hold.out"
+grep -q "disconnected: not reading (lost [1-9]" "$WORK/daemon.log" || fail "no disconnect log line for the stalled client"
+stop_daemon
+echo "PASS"
