@@ -36,10 +36,10 @@ tcsim_record_span *tcsim_out_put_record(tcsim_out *out, const void *bytes, size_
     return r;
 }
 
-void tcsim_sched_start(tcsim_sched *s, int64_t first_ns, int64_t period_ns)
+void tcsim_sched_start(tcsim_sched *s, int64_t first_ns, double period_ns)
 {
     s->origin_ns = first_ns;
-    s->period_ns = period_ns > 0 ? period_ns : 1;
+    s->period_ns = period_ns >= 1 ? period_ns : 1;
     s->k = 0;
     s->active = 1;
 }
@@ -53,7 +53,7 @@ int64_t tcsim_sched_next(const tcsim_sched *s)
 {
     if (!s->active)
         return INT64_MAX;
-    return s->origin_ns + (int64_t)s->k * s->period_ns;
+    return s->origin_ns + (int64_t)llround((double)s->k * s->period_ns);
 }
 
 int tcsim_sched_due(tcsim_sched *s, int64_t now_ns, int max_behind, int64_t *out_t)
@@ -61,10 +61,17 @@ int tcsim_sched_due(tcsim_sched *s, int64_t now_ns, int max_behind, int64_t *out
     int64_t next = tcsim_sched_next(s);
     if (next > now_ns)
         return 0;
-    int64_t behind = (now_ns - next) / s->period_ns;
+    int64_t behind = (int64_t)((double)(now_ns - next) / s->period_ns);
     if (behind > max_behind) {
-        /* Resume at the most recent deadline: the lost ones are gone, as on a real line. */
-        s->k += (uint64_t)behind;
+        /* Resume at the most recent deadline: the lost ones are gone, as on a real line.
+         * The division may be off by one in floating point; settle on the exact k. */
+        uint64_t k = s->k + (uint64_t)behind;
+        s->k = k + 1;
+        while (tcsim_sched_next(s) <= now_ns)
+            s->k++;
+        s->k--;
+        while (s->k > k - 1 && tcsim_sched_next(s) > now_ns)
+            s->k--;
         next = tcsim_sched_next(s);
     }
     s->k++;
@@ -72,12 +79,12 @@ int tcsim_sched_due(tcsim_sched *s, int64_t now_ns, int max_behind, int64_t *out
     return 1;
 }
 
-int64_t tcsim_period_ns(double hz)
+double tcsim_period_ns(double hz)
 {
     if (!(hz > 0))
-        return INT64_MAX;
+        return 1e18;
     double p = 1e9 / hz;
-    return p < 1 ? 1 : (int64_t)llround(p);
+    return p < 1 ? 1 : p;
 }
 
 tc_vec3 tcsim_hemisphere_apply(tc_vec3 p, tc_vec3 axis)

@@ -48,16 +48,17 @@ tcsim_record_span *tcsim_out_put_record(tcsim_out *out, const void *bytes, size_
 typedef int (*tcsim_sample_fn)(void *ctx, int sensor, int64_t t_ns, tc_pose *out_truth,
                                tc_pose *out_reported);
 
-/* Deadlines origin + k * period: computed, never accumulated, so there is no drift. */
+/* Deadlines origin + round(k * period): computed, never accumulated, and the period
+ * is kept exact (not rounded to whole ns), so there is no drift. */
 typedef struct {
     int64_t origin_ns;
-    int64_t period_ns;
+    double period_ns;
     uint64_t k;        /* index of the next deadline */
     int active;
 } tcsim_sched;
 
 /* Start with the first deadline at first_ns. */
-void tcsim_sched_start(tcsim_sched *s, int64_t first_ns, int64_t period_ns);
+void tcsim_sched_start(tcsim_sched *s, int64_t first_ns, double period_ns);
 void tcsim_sched_stop(tcsim_sched *s);
 /* Next deadline, or INT64_MAX when stopped. */
 int64_t tcsim_sched_next(const tcsim_sched *s);
@@ -66,8 +67,8 @@ int64_t tcsim_sched_next(const tcsim_sched *s);
  * of bursting. Returns 1 and the deadline in *out_t when one was due. */
 int tcsim_sched_due(tcsim_sched *s, int64_t now_ns, int max_behind, int64_t *out_t);
 
-/* Nanoseconds per measurement at hz (> 0). */
-int64_t tcsim_period_ns(double hz);
+/* Nanoseconds per measurement at hz (> 0), exact. */
+double tcsim_period_ns(double hz);
 
 /* Flip p to the half-space dot(p, axis) >= 0: the dipole field is symmetric in
  * +-p, so the device's hemisphere setting is what picks the sign. */

@@ -74,7 +74,7 @@ static int nactive(const tcsim_fastrak_emu *emu)
     return n;
 }
 
-int64_t tcsim_fastrak_frame_period_ns(const tcsim_fastrak_emu *emu)
+double tcsim_fastrak_frame_period_ns(const tcsim_fastrak_emu *emu)
 {
     if (emu->cfg.rate_hz > 0)
         return tcsim_period_ns(emu->cfg.rate_hz);
@@ -238,8 +238,8 @@ static void emit_frame(tcsim_fastrak_emu *emu, int64_t t_ns, tcsim_sample_fn sam
 
 static void restart_stream(tcsim_fastrak_emu *emu, int64_t now_ns)
 {
-    int64_t p = tcsim_fastrak_frame_period_ns(emu);
-    tcsim_sched_start(&emu->sched, now_ns + p, p);
+    double p = tcsim_fastrak_frame_period_ns(emu);
+    tcsim_sched_start(&emu->sched, now_ns + (int64_t)llround(p), p);
 }
 
 static void status_reply(const tcsim_fastrak_emu *emu, tcsim_out *out)

@@ -54,7 +54,7 @@ void tcsim_fastrak_emu_tick(tcsim_fastrak_emu *emu, int64_t now_ns, tcsim_sample
 int64_t tcsim_fastrak_emu_next_deadline(const tcsim_fastrak_emu *emu);
 
 /* Period between frames (one record per active station each) in ns. */
-int64_t tcsim_fastrak_frame_period_ns(const tcsim_fastrak_emu *emu);
+double tcsim_fastrak_frame_period_ns(const tcsim_fastrak_emu *emu);
 /* Record length of a station (1-based) with its output list and format. */
 size_t tcsim_fastrak_record_len(const tcsim_fastrak_emu *emu, int station);
 

@@ -155,14 +155,15 @@ static void quat_to_zyx(tc_quat q, double out_deg[3])
     out_deg[2] = atan2(R[7], R[8]) * 180.0 / M_PI;
 }
 
+/* Nearest 14-bit word (the low two bits are not sent), saturated, like dev's encoder. */
 static int16_t scaled_word(double v, double full_scale)
 {
-    double w = round(v * 32768.0 / full_scale);
-    if (!(w >= -32768))
-        w = -32768;
-    if (w > 32767)
-        w = 32767;
-    return (int16_t)w;
+    double k = round(v * 8192.0 / full_scale);
+    if (!(k >= -8192))
+        k = -8192;
+    if (k > 8191)
+        k = 8191;
+    return (int16_t)(k * 4);
 }
 
 /* Encode the bird's record for pose (already in its hemisphere). Returns the length or 0. */
@@ -318,7 +319,7 @@ static void change(tcsim_flock_emu *emu, int64_t now_ns)
         emu->rate_count = (uint16_t)v16;
         emu->period_ns = tcsim_period_ns(hz);
         if (emu->streaming)
-            tcsim_sched_start(&emu->sched, now_ns + emu->period_ns, emu->period_ns);
+            tcsim_sched_start(&emu->sched, now_ns + (int64_t)llround(emu->period_ns), emu->period_ns);
         break;
     }
     case PARAM_GROUP:
@@ -406,7 +407,7 @@ static void execute(tcsim_flock_emu *emu, int64_t now_ns, tcsim_sample_fn sample
     case CMD_STREAM:
         emu->streaming = 1;
         emu->stream_addr = bird;
-        tcsim_sched_start(&emu->sched, now_ns + emu->period_ns, emu->period_ns);
+        tcsim_sched_start(&emu->sched, now_ns + (int64_t)llround(emu->period_ns), emu->period_ns);
         break;
     case CMD_POS_QUAT:
         emu->recmode[addr] = TCSIM_FLOCK_POS_QUAT;

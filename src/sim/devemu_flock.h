@@ -56,7 +56,7 @@ typedef struct {
     int stream_addr;            /* the bird that streams without group mode */
     int awake;                  /* cleared by 'G', set by 'F' and auto-configuration */
     uint16_t rate_count;        /* 'O' 6 / 'P' 6 */
-    int64_t period_ns;
+    double period_ns;
     uint8_t err_code, err_info;
     int64_t busy_until_ns;      /* booting or auto-configuring: input is lost */
     /* parser */
