@@ -16,6 +16,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "io/csv.h"
 #include "trackcal/client.h"
 #include "trackcal/proto.h"
 
@@ -636,6 +637,29 @@ static void check_csv(const char *text, int nrows, int raw)
     }
     ck_assert_ptr_null(strtok_r(NULL, "\n", &save)); /* exactly --count rows */
     free(copy);
+
+    /* and the offline tools' CSV reader (io/csv.h) takes it as it is */
+    tc_csv t;
+    char err[256];
+    ck_assert_msg(tc_csv_parse(text, strlen(text), "tcal-listen", &t, err, sizeof err) == 0, "%s", err);
+    ck_assert_int_eq(t.nrows, nrows);
+    static const char *const numeric[] = { "x", "y", "z", "qw", "qx", "qy", "qz", "raw_x", "raw_qz" };
+    for (size_t c = 0; c < sizeof numeric / sizeof numeric[0]; c++) {
+        int col = tc_csv_col(&t, numeric[c]);
+        if (!raw && !strncmp(numeric[c], "raw_", 4)) {
+            ck_assert_int_eq(col, -1);
+            continue;
+        }
+        ck_assert_int_ge(col, 0);
+        for (int r = 0; r < t.nrows; r++) {
+            double d;
+            ck_assert_int_eq(tc_parse_double(t.cell[r][col], &d), 0);
+        }
+    }
+    int rc = tc_csv_col(&t, "region");
+    ck_assert_int_ge(rc, 0);
+    ck_assert_str_eq(t.cell[0][rc], "shell");
+    tc_csv_fini(&t);
 }
 
 START_TEST(tcal_listen_unix_csv)
