@@ -197,6 +197,29 @@ START_TEST(test_tty_bad_args)
 }
 END_TEST
 
+START_TEST(test_tty_adopt)
+{
+    char slave[128], err[TCT_ERR_MAX];
+    int m = open_master(slave, sizeof(slave));
+    ck_assert_int_ge(m, 0);
+    int fd = open(slave, O_RDWR | O_NOCTTY);
+    ck_assert_int_ge(fd, 0);
+    tct_port *p = NULL;
+    ck_assert_int_eq(tct_tty_adopt(fd, slave, 57600, &p, err, sizeof(err)), TCT_OK);
+    ck_assert_int_eq(tct_fd(p), fd);
+    const char *why = roundtrip(m, p);
+    ck_assert_msg(why == NULL, "%s", why);
+    /* the adopted fd holds the lock like an opened one */
+    tct_port *p2 = NULL;
+    ck_assert_int_eq(tct_open(slave, 57600, TCT_KIND_TTY, &p2, err, sizeof(err)), TCT_ERR_BUSY);
+    tct_close(p);
+    int notty = open("/dev/null", O_RDWR);
+    ck_assert_int_eq(tct_tty_adopt(notty, "/dev/null", 57600, &p, err, sizeof(err)), TCT_ERR_OPEN);
+    ck_assert_ptr_null(p);
+    close(m);
+}
+END_TEST
+
 /* Without the shim, Debian's libserialport refuses a pty; the message says what to do. */
 START_TEST(test_serialport_without_shim)
 {
@@ -313,6 +336,7 @@ static Suite *transport_suite(void)
     tcase_add_test(tc, test_select);
     tcase_add_test(tc, test_tty_roundtrip_lock_rts);
     tcase_add_test(tc, test_tty_bad_args);
+    tcase_add_test(tc, test_tty_adopt);
     tcase_add_test(tc, test_serialport_without_shim);
     tcase_add_test(tc, test_serialport_with_shim);
     suite_add_tcase(s, tc);
