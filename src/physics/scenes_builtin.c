@@ -94,12 +94,13 @@ const char *const tcp_scene_builtin_texts_[] = {
     "seed 3\n",
     /* smooth */
     "# smooth - a smooth, global warp with no local detail: only transmitter coil gain\n"
-    "# mismatch and non-orthogonality plus one big steel object far away. A low-order model\n"
-    "# (or a coarse spline) should remove nearly all of it.\n"
+    "# mismatch and non-orthogonality plus one big steel object far away, with the\n"
+    "# transmitter well behind the middle of the grid. A global quadratic removes ~99% of\n"
+    "# it (a low-order polynomial or a coarse spline should do nearly as well as level 3).\n"
     "# Frame: user frame, inches, z up. Angles in degrees, R = Rz Ry Rx.\n"
-    "transmitter 26 24 4  0 0 0\n"
-    "gain 1.03 0.975 1.012\n"
-    "skew 0.6 -0.4 0.5\n"
+    "transmitter 12.3 38 4  0 0 0\n"
+    "gain 1.012 0.99 1.005\n"
+    "skew 0.3 -0.2 0.25\n"
     "sphere -60 50 0 16 1000         # a steel rack on the far side of the room\n"
     "noise 0.001 0.05\n"
     "jitter 0.006 0.07\n"
