@@ -191,49 +191,51 @@ END_TEST
 
 START_TEST(test_split_every_boundary)
 {
-    tcd_flock_cfg c;
-    cfg_make(&c, 3, 0, 1, 36.0);
-    uint8_t stream[45];
-    tc_pose truth[3];
-    for (int i = 0; i < 3; i++) {
-        truth[i] = rand_pose(36.0);
-        ck_assert_uint_eq(tcd_flock_encode(&c, i + 1, &truth[i], stream + 15 * i), 15);
-    }
-    tcd_record ref[4];
-    size_t nref = 0;
-    tcd_flock_lexer lx;
-    tcd_flock_lexer_init(&lx, &c);
-    tcd_flock_feed(&lx, stream, sizeof(stream), ref, 4, &nref);
-    ck_assert_uint_eq(nref, 3);
-    for (size_t cut1 = 0; cut1 <= sizeof(stream); cut1++) {
-        for (size_t cut2 = cut1; cut2 <= sizeof(stream); cut2 += 7) {
-            tcd_flock_lexer_init(&lx, &c);
-            tcd_record out[4];
-            size_t total = 0, n = 0;
-            tcd_flock_feed(&lx, stream, cut1, out + total, 4 - total, &n);
-            total += n;
-            tcd_flock_feed(&lx, stream + cut1, cut2 - cut1, out + total, 4 - total, &n);
-            total += n;
-            tcd_flock_feed(&lx, stream + cut2, sizeof(stream) - cut2, out + total, 4 - total, &n);
-            total += n;
-            ck_assert_uint_eq(total, 3);
-            for (int i = 0; i < 3; i++) {
-                ck_assert_int_eq(out[i].sensor, i);
-                ck_assert(memcmp(&out[i].pose, &ref[i].pose, sizeof(tc_pose)) == 0);
-            }
-            ck_assert_uint_eq(lx.stats.bytes_dropped, 0);
+    for (int group = 0; group <= 1; group++) {
+        tcd_flock_cfg c;
+        cfg_make(&c, group ? 3 : 1, 0, group, 36.0);
+        size_t rl = group ? 15 : 14, len = 3 * rl;
+        uint8_t stream[45];
+        for (int i = 0; i < 3; i++) {
+            tc_pose truth = rand_pose(36.0);
+            ck_assert_uint_eq(tcd_flock_encode(&c, group ? i + 1 : 1, &truth, stream + rl * i), rl);
         }
+        tcd_record ref[4];
+        size_t nref = 0;
+        tcd_flock_lexer lx;
+        tcd_flock_lexer_init(&lx, &c);
+        tcd_flock_feed(&lx, stream, len, ref, 4, &nref);
+        ck_assert_uint_eq(nref, 3);
+        for (size_t cut1 = 0; cut1 <= len; cut1++) {
+            for (size_t cut2 = cut1; cut2 <= len; cut2 += 7) {
+                tcd_flock_lexer_init(&lx, &c);
+                tcd_record out[4];
+                size_t total = 0, n = 0;
+                tcd_flock_feed(&lx, stream, cut1, out + total, 4 - total, &n);
+                total += n;
+                tcd_flock_feed(&lx, stream + cut1, cut2 - cut1, out + total, 4 - total, &n);
+                total += n;
+                tcd_flock_feed(&lx, stream + cut2, len - cut2, out + total, 4 - total, &n);
+                total += n;
+                ck_assert_uint_eq(total, 3);
+                for (int i = 0; i < 3; i++) {
+                    ck_assert_int_eq(out[i].sensor, group ? i : 0);
+                    ck_assert(memcmp(&out[i].pose, &ref[i].pose, sizeof(tc_pose)) == 0);
+                }
+                ck_assert_uint_eq(lx.stats.bytes_dropped, 0);
+            }
+        }
+        /* One byte at a time. */
+        tcd_flock_lexer_init(&lx, &c);
+        size_t total = 0;
+        for (size_t i = 0; i < len; i++) {
+            tcd_record r;
+            size_t n = 0;
+            tcd_flock_feed(&lx, stream + i, 1, &r, 1, &n);
+            total += n;
+        }
+        ck_assert_uint_eq(total, 3);
     }
-    /* One byte at a time. */
-    tcd_flock_lexer_init(&lx, &c);
-    size_t total = 0;
-    for (size_t i = 0; i < sizeof(stream); i++) {
-        tcd_record r;
-        size_t n = 0;
-        tcd_flock_feed(&lx, stream + i, 1, &r, 1, &n);
-        total += n;
-    }
-    ck_assert_uint_eq(total, 3);
 }
 END_TEST
 
