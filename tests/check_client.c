@@ -404,6 +404,17 @@ START_TEST(udp_garbage_and_gaps)
     tcc_get_stats(cl, &st);
     ck_assert_uint_eq(st.lost, 3); /* seq of SUBSCRIBED/STATUS was 2, pose 6: 3,4,5 missing */
     ck_assert_uint_ge(st.skipped, 3);
+    /* 5 arrives late (reordered): no longer lost; a duplicate 6 and a new 7 add no loss */
+    uint32_t late[] = { f.seq + 3, f.seq + 4, f.seq + 5 };
+    for (int i = 0; i < 3; i++) {
+        p.seq = late[i];
+        ck_assert_int_eq(tcw_encode(&p, dg, sizeof dg, &len), TCW_OK);
+        ck_assert_int_eq(sendto(f.fd, dg, len, 0, (struct sockaddr *)&f.peer, sizeof f.peer), (ssize_t)len);
+    }
+    ck_assert_int_eq(drain(cl, got, 3, 500), 3);
+    tcc_get_stats(cl, &st);
+    ck_assert_uint_eq(st.lost, 2); /* 3 and 4 are still missing */
+    ck_assert_uint_eq(st.received, 2 + 1 + 3);
     tcc_close(cl);
     close(f.fd);
 }

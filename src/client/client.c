@@ -182,9 +182,16 @@ int tcc_open_udp(const char *host, uint16_t port, uint32_t lease_ms, uint32_t op
         return TCC_ERR_NOMEM;
     }
     cl->udp = 1;
+    /* trackcald's UDP side is IPv4: prefer an IPv4 address ("localhost" may list ::1 first) */
+    const struct addrinfo *ai = res;
+    for (const struct addrinfo *p = res; p; p = p->ai_next)
+        if (p->ai_family == AF_INET) {
+            ai = p;
+            break;
+        }
     /* connect(): the kernel then delivers only the daemon's datagrams to us */
-    cl->fd = socket(res->ai_family, SOCK_DGRAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
-    if (cl->fd < 0 || connect(cl->fd, res->ai_addr, res->ai_addrlen) < 0) {
+    cl->fd = socket(ai->ai_family, SOCK_DGRAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
+    if (cl->fd < 0 || connect(cl->fd, ai->ai_addr, ai->ai_addrlen) < 0) {
         int e = errno;
         freeaddrinfo(res);
         tcc_close(cl);
@@ -325,15 +332,26 @@ static int handle(tcc *cl, const tcw_msg *m)
             break;
         }
     }
-    /* sequence gaps: the daemon numbers messages to us contiguously */
-    if (cl->have_seq) {
-        uint32_t gap = m->seq - cl->last_seq - 1;
-        if (gap < 0x80000000u)
-            cl->stats.lost += gap;
-    }
-    cl->have_seq = 1;
-    cl->last_seq = m->seq;
     cl->stats.received++;
+    /* Sequence gaps: the daemon numbers the messages of one subscription / connection
+     * contiguously. Over UDP, replies to an unconfirmed peer (CHALLENGE, ERROR full) come
+     * from another counter and are left out. */
+    if (cl->udp && (cl->state != TCC_SUBSCRIBED || m->type == TCW_ERROR))
+        return 1;
+    if (!cl->have_seq) {
+        cl->have_seq = 1;
+        cl->last_seq = m->seq;
+        return 1;
+    }
+    uint32_t ahead = m->seq - cl->last_seq;
+    if (ahead == 0) {
+        /* a duplicate: nothing lost */
+    } else if (ahead < 0x80000000u) {
+        cl->stats.lost += ahead - 1;
+        cl->last_seq = m->seq;
+    } else if (cl->stats.lost > 0) {
+        cl->stats.lost--; /* a late (reordered) message was counted lost */
+    }
     return 1;
 }
 
