@@ -3,10 +3,14 @@
  * the bounded simplex at several step caps, and how often the simplex agrees with Newton.
  *
  *   bench_level3 [--samples N] [--perturb CELLS] [--seed S] [--no-simplex]
+ *                [--simplex-ptol CELLS] [--simplex-rtol CELLS]
  *
+ * The solvers' stopping test uses the pipeline defaults, ptol 1e-7 cell and rtol 1e-9 cell
+ * (times the 4.1 spacing); --simplex-ptol/--simplex-rtol change them for the simplex only.
  * Samples: u uniform in the grid's parameter box, p = s(u), start = u + uniform(-d, d) per
  * axis (d = --perturb, default 0.05 cell: typical of level 2's error). Each timed loop runs
- * once untimed first (warm-up). Single thread, CLOCK_MONOTONIC. */
+ * one untimed warm-up chunk first; times are medians over 10 chunks (the machine may be
+ * shared). Single thread, CLOCK_MONOTONIC. */
 #include "core/inverse.h"
 #include "core/tcmath.h"
 
@@ -90,45 +94,119 @@ typedef struct {
 typedef int (*solver_fn)(const tc_tricubic *, tc_vec3, const double[3], const tc_inverse_params *,
                          tc_inverse_result *);
 
-static run_stats run_solver(const tc_tricubic *sp, const sample_set *ss, solver_fn fn,
+#define CHUNKS 10
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* Median over CHUNKS equal chunks of the per-sample time of loop(i0, i1): robust against
+ * the bursts of other work on a shared machine. One untimed warm-up chunk first. */
+typedef struct bench bench;
+typedef void (*loop_fn)(bench *b, int i0, int i1);
+
+static double time_median(bench *b, loop_fn loop, int n)
+{
+    double t[CHUNKS];
+    int len = n / CHUNKS;
+    loop(b, 0, len);
+    for (int c = 0; c < CHUNKS; c++) {
+        double t0 = now();
+        loop(b, c * len, (c + 1) * len);
+        t[c] = (now() - t0) * 1e6 / len;
+    }
+    qsort(t, CHUNKS, sizeof t[0], cmp_double);
+    return 0.5 * (t[CHUNKS / 2 - 1] + t[CHUNKS / 2]);
+}
+
+struct bench {
+    const tc_tricubic *sp, *corr;
+    const double *quat;
+    const sample_set *ss;
+    solver_fn fn;
+    const tc_inverse_params *prm;
+    double (*out_uvw)[3];
+    double sink;
+    int conv, steps;
+};
+
+static void loop_eval_jac(bench *b, int i0, int i1)
+{
+    double out[3], jac[9];
+    for (int i = i0; i < i1; i++) {
+        tc_tricubic_eval(b->sp, b->ss->u0[i], out, jac);
+        b->sink += out[0] + jac[4];
+    }
+}
+
+static void loop_eval(bench *b, int i0, int i1)
+{
+    double out[3];
+    for (int i = i0; i < i1; i++) {
+        tc_tricubic_eval(b->sp, b->ss->u0[i], out, NULL);
+        b->sink += out[1];
+    }
+}
+
+static void loop_solver(bench *b, int i0, int i1)
+{
+    tc_inverse_result r;
+    for (int i = i0; i < i1; i++) {
+        b->fn(b->sp, b->ss->p[i], b->ss->u0[i], b->prm, &r);
+        b->conv += r.converged;
+        b->steps += r.steps;
+        memcpy(b->out_uvw[i], r.uvw, sizeof r.uvw);
+    }
+}
+
+/* Level 3 as the pipeline runs it after level 2: the inverse, then the correction at the
+ * found (u,v,w): a 3-component tricubic position and a trilinear quaternion. */
+static void loop_level3(bench *b, int i0, int i1)
+{
+    tc_inverse_result r;
+    double out[3], q[4];
+    for (int i = i0; i < i1; i++) {
+        tc_inverse_newton(b->sp, b->ss->p[i], b->ss->u0[i], b->prm, &r);
+        tc_tricubic_eval(b->corr, r.uvw, out, NULL);
+        tc_trilinear_eval(b->sp->dim, 4, b->quat, r.uvw, q);
+        b->sink += out[0] + q[1];
+    }
+}
+
+static run_stats run_solver(bench *b, const sample_set *ss, solver_fn fn,
                             const tc_inverse_params *prm, double (*out_uvw)[3],
                             double (*ref_uvw)[3])
 {
-    tc_inverse_result r;
-    int nwarm = ss->n < 20000 ? ss->n : 20000;
-    double sink = 0;
-    for (int i = 0; i < nwarm; i++) {
-        fn(sp, ss->p[i], ss->u0[i], prm, &r);
-        sink += r.residual;
-    }
+    b->ss = ss;
+    b->fn = fn;
+    b->prm = prm;
+    b->out_uvw = out_uvw;
+    b->conv = b->steps = 0;
     run_stats st = {0};
-    double t0 = now();
-    for (int i = 0; i < ss->n; i++) {
-        fn(sp, ss->p[i], ss->u0[i], prm, &r);
-        st.conv += r.converged;
-        st.steps += r.steps;
-        if (out_uvw)
-            memcpy(out_uvw[i], r.uvw, sizeof r.uvw);
+    st.us = time_median(b, loop_solver, ss->n);
+    /* statistics over all samples (the warm-up chunk is counted twice in conv/steps) */
+    int len = ss->n / CHUNKS, n = len * CHUNKS, ok = 0, conv = 0;
+    long steps = 0;
+    for (int i = 0; i < n; i++) {
+        tc_inverse_result r;
+        fn(b->sp, ss->p[i], ss->u0[i], prm, &r);
+        conv += r.converged;
+        steps += r.steps;
         double e = 0;
-        for (int a = 0; a < 3; a++)
+        int agree = 1;
+        for (int a = 0; a < 3; a++) {
             e = fmax(e, fabs(r.uvw[a] - ss->u[i][a]));
-        st.maxerr = fmax(st.maxerr, e);
-    }
-    st.us = (now() - t0) * 1e6 / ss->n;
-    st.conv /= ss->n;
-    st.steps /= ss->n;
-    if (ref_uvw && out_uvw) {
-        int ok = 0;
-        for (int i = 0; i < ss->n; i++) {
-            int agree = 1;
-            for (int a = 0; a < 3; a++)
-                agree &= fabs(out_uvw[i][a] - ref_uvw[i][a]) <= AGREE_CELLS;
-            ok += agree;
+            if (ref_uvw)
+                agree &= fabs(r.uvw[a] - ref_uvw[i][a]) <= AGREE_CELLS;
         }
-        st.agree = (double)ok / ss->n;
+        st.maxerr = fmax(st.maxerr, e);
+        ok += agree;
     }
-    if (sink == 12345.678)
-        printf(" ");
+    st.conv = (double)conv / n;
+    st.steps = (double)steps / n;
+    st.agree = ref_uvw ? (double)ok / n : 0;
     return st;
 }
 
@@ -137,17 +215,23 @@ int main(int argc, char **argv)
     int n = 200000;
     double perturb = 0.05;
     int simplex = 1;
+    double sptol = 1e-7, srtol = 1e-9;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--samples") && i + 1 < argc)
             n = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--perturb") && i + 1 < argc)
             perturb = atof(argv[++i]);
+        else if (!strcmp(argv[i], "--simplex-ptol") && i + 1 < argc)
+            sptol = atof(argv[++i]);
+        else if (!strcmp(argv[i], "--simplex-rtol") && i + 1 < argc)
+            srtol = atof(argv[++i]);
         else if (!strcmp(argv[i], "--no-simplex"))
             simplex = 0;
         else if (!strcmp(argv[i], "--seed") && i + 1 < argc)
             rng = strtoull(argv[++i], NULL, 0);
         else {
-            fprintf(stderr, "usage: %s [--samples N] [--perturb CELLS] [--seed S] [--no-simplex]\n", argv[0]);
+            fprintf(stderr, "usage: %s [--samples N] [--perturb CELLS] [--seed S] [--no-simplex] "
+                            "[--simplex-ptol CELLS] [--simplex-rtol CELLS]\n", argv[0]);
             return 2;
         }
     }
@@ -191,84 +275,60 @@ int main(int argc, char **argv)
     printf("bench_level3: 7x5x3 grid, spacing %.1f, warp 0.3 cell, %d folded cells, "
            "%d samples, start perturbation +-%.3g cell per axis\n", SPACING, folds, n, perturb);
 
-    /* tricubic evaluation */
-    double sink = 0, out[3], jac[9];
-    for (int pass = 0; pass < 2; pass++) {
-        double t0 = now();
-        for (int i = 0; i < n; i++) {
-            tc_tricubic_eval(&sp, ss.u0[i], out, jac);
-            sink += out[0] + jac[4];
-        }
-        double tj = (now() - t0) * 1e6 / n;
-        t0 = now();
-        for (int i = 0; i < n; i++) {
-            tc_tricubic_eval(&sp, ss.u0[i], out, NULL);
-            sink += out[1];
-        }
-        double tv = (now() - t0) * 1e6 / n;
-        if (pass)
-            printf("tricubic eval, 3 components: %.4f us with Jacobian, %.4f us value only\n", tj,
-                   tv);
-    }
+    bench b = {.sp = &sp, .corr = &corr, .quat = quat, .ss = &ss};
+    double tj = time_median(&b, loop_eval_jac, n), tv = time_median(&b, loop_eval, n);
+    printf("tricubic eval, 3 components: %.4f us with Jacobian, %.4f us value only\n", tj, tv);
 
     tc_inverse_params prm = {TC_NEWTON_DEFAULT_STEPS, 1e-7, 1e-9 * SPACING, 0.01};
-    run_stats nw = run_solver(&sp, &ss, tc_inverse_newton, &prm, newton_uvw, NULL);
+    run_stats nw = run_solver(&b, &ss, tc_inverse_newton, &prm, newton_uvw, NULL);
     printf("newton (cap %d): %.4f us/sample, converged %.4f%%, mean steps %.2f, max error vs "
            "truth %.2e cell\n", prm.max_steps, nw.us, 100 * nw.conv, nw.steps, nw.maxerr);
-
-    /* level 3 as the pipeline runs it after level 2: inverse + correction evaluation */
-    for (int pass = 0; pass < 2; pass++) {
-        double t0 = now();
-        for (int i = 0; i < n; i++) {
-            tc_inverse_result r;
-            double q[4];
-            tc_inverse_newton(&sp, ss.p[i], ss.u0[i], &prm, &r);
-            tc_tricubic_eval(&corr, r.uvw, out, NULL);
-            tc_trilinear_eval(sp.dim, 4, quat, r.uvw, q);
-            sink += out[0] + q[1];
-        }
-        double t = (now() - t0) * 1e6 / n;
-        if (pass)
-            printf("level 3 (newton + tricubic position + trilinear quaternion): %.4f us/sample\n",
-                   t);
-    }
+    b.prm = &prm;
+    printf("level 3 (newton + tricubic position + trilinear quaternion): %.4f us/sample\n",
+           time_median(&b, loop_level3, n));
 
     int ns = simplex ? (n < 100000 ? n : 100000) : 0;
     sample_set sub = {ns, ss.u, ss.u0, ss.p};
     if (!ns)
         goto done;
+    prm.ptol = sptol;
+    prm.rtol = srtol * SPACING;
     const int caps[] = {50, 100, 200, 400};
-    printf("simplex (%d samples), agreement = within %.0e cell of newton on every axis:\n", ns,
-           AGREE_CELLS);
+    printf("simplex (%d samples, ptol %.0e cell, rtol %.0e cell), agreement = within %.0e cell "
+           "of newton on every axis:\n", ns, sptol, srtol, AGREE_CELLS);
     for (size_t c = 0; c < sizeof caps / sizeof caps[0]; c++) {
         prm.max_steps = caps[c];
-        run_stats st = run_solver(&sp, &sub, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
+        run_stats st = run_solver(&b, &sub, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
         printf("  cap %3d: %8.3f us/sample, agree %7.3f%%, converged %7.3f%%, mean steps %.1f\n",
                caps[c], st.us, 100 * st.agree, 100 * st.conv, st.steps);
     }
-    /* The smallest cap with >= 99% agreement, on a finer scan (fewer samples). */
-    int nscan = ns < 20000 ? ns : 20000, best = -1;
+    /* The smallest caps with >= 99% agreement and >= 99% converged, on a finer scan. */
+    int nscan = ns < 20000 ? ns : 20000, best_agree = -1, best_conv = -1;
     sample_set scan = {nscan, ss.u, ss.u0, ss.p};
-    printf("cap scan (%d samples):", nscan);
-    for (int cap = 10; cap <= 400; cap += 5) {
+    printf("cap scan (%d samples), agree/converged:", nscan);
+    for (int cap = 10; cap <= 400 && best_conv < 0; cap += 5) {
         prm.max_steps = cap;
-        run_stats st = run_solver(&sp, &scan, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
+        run_stats st = run_solver(&b, &scan, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
         if (cap % 25 == 0)
-            printf(" %d:%.2f%%", cap, 100 * st.agree);
-        if (st.agree >= 0.99) {
-            best = cap;
-            break;
-        }
+            printf(" %d:%.1f/%.1f%%", cap, 100 * st.agree, 100 * st.conv);
+        if (st.agree >= 0.99 && best_agree < 0)
+            best_agree = cap;
+        if (st.conv >= 0.99 && best_conv < 0)
+            best_conv = cap;
     }
-    printf("\nsmallest cap with >= 99%% agreement: %d\n", best);
-    if (best > 0) {
-        prm.max_steps = best;
-        run_stats st = run_solver(&sp, &sub, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
-        printf("  cap %3d on %d samples: %.3f us/sample, agree %.3f%%, converged %.3f%%\n", best,
-               ns, st.us, 100 * st.agree, 100 * st.conv);
+    printf("\nsmallest cap with >= 99%% agreement: %d; with >= 99%% converged: %d\n", best_agree,
+           best_conv);
+    for (int t = 0; t < 2; t++) {
+        int cap = t ? best_conv : best_agree;
+        if (cap <= 0 || (t && cap == best_agree))
+            continue;
+        prm.max_steps = cap;
+        run_stats st = run_solver(&b, &sub, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
+        printf("  cap %3d on %d samples: %.3f us/sample, agree %.3f%%, converged %.3f%%, mean "
+               "steps %.1f\n", cap, ns, st.us, 100 * st.agree, 100 * st.conv, st.steps);
     }
 done:
-    if (sink == 12345.678)
+    if (b.sink == 12345.678)
         printf(" ");
     tc_tricubic_fini(&sp);
     tc_tricubic_fini(&corr);

@@ -72,20 +72,18 @@ def test_1d_special_cases_are_polynomials():
 
 
 def tensor_scipy(vals, end, pts):
-    """Value and Jacobian by 1-D constructions along u, then v, then w (paper Sec. 2.3)."""
+    """Value and Jacobian by 1-D constructions along u, then v, then w (paper Sec. 2.3),
+    for all points at once: each later construction runs over every point's data and the
+    point's own row is kept (the diagonal)."""
     l, m, n, nc = vals.shape
-    out = np.empty((len(pts), nc))
-    jac = np.empty((len(pts), nc, 3))
-    for q, (u, v, w) in enumerate(pts):
-        grads = []
-        for nu in ([0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]):
-            a = CubicSpline(np.arange(l), vals, axis=0, bc_type=BC[end])(u, nu[0])
-            a = CubicSpline(np.arange(m), a, axis=0, bc_type=BC[end])(v, nu[1])
-            a = CubicSpline(np.arange(n), a, axis=0, bc_type=BC[end])(w, nu[2])
-            grads.append(a)
-        out[q] = grads[0]
-        jac[q] = np.stack(grads[1:], axis=1)
-    return out, jac
+    q = np.arange(len(pts))
+    res = []
+    for nu in ([0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]):
+        a = CubicSpline(np.arange(l), vals, axis=0, bc_type=BC[end])(pts[:, 0], nu[0])
+        a = CubicSpline(np.arange(m), a, axis=1, bc_type=BC[end])(pts[:, 1], nu[1])[q, q]
+        a = CubicSpline(np.arange(n), a, axis=1, bc_type=BC[end])(pts[:, 2], nu[2])[q, q]
+        res.append(a)                                               # (Q, nc)
+    return res[0], np.stack(res[1:], axis=2)
 
 
 def tensor_coef_scipy(vals, end):
