@@ -103,6 +103,52 @@ START_TEST(ideal_solver_recovers_truth)
 }
 END_TEST
 
+/* The closed-form fast path must agree with the LAPACK reference on what trackers see:
+ * ideal readings, distorted ones (random perturbations up to 30%), noisy ones, and cases
+ * where it has to hand over (degenerate eigenvalues, reflections). */
+START_TEST(fast_solver_matches_reference)
+{
+    tcp_rng rng;
+    tcp_rng_init(&rng, 31337);
+    for (int n = 0; n < 5000; n++) {
+        tc_vec3 r = tc_v3_scale(random_dir(&rng), 2 + 40 * tcp_rng_uniform(&rng));
+        double R[9], S[9], F[9];
+        random_rotation(&rng, R);
+        tcp_dipole_coupling(r, F);
+        double Rt[9];
+        tc_m3_transpose(R, Rt);
+        tc_m3_mul(Rt, F, S);
+        double level = (n % 3 == 0) ? 0.0 : (n % 3 == 1 ? 1e-3 : 0.3 * tcp_rng_uniform(&rng));
+        double scale = fabs(S[0]) + fabs(S[4]) + fabs(S[8]) + fabs(S[1]);
+        for (int i = 0; i < 9; i++)
+            S[i] += level * scale * tcp_rng_normal(&rng);
+        if (n == 17) /* all eigenvalues equal: no direction at all */
+            for (int i = 0; i < 9; i++)
+                S[i] = (i % 4 == 0) ? 1e-3 : 0;
+        if (n == 18) /* a reflection: no rotation is the polar factor */
+            for (int i = 0; i < 3; i++)
+                S[i] = -S[i];
+        tc_vec3 ra, rb;
+        double Ra[9], Rb[9];
+        int hemi = n % 6;
+        int rca = tcp_solve_ideal(S, hemi, &ra, Ra);
+        int rcb = tcp_solve_ideal_reference(S, hemi, &rb, Rb);
+        ck_assert_int_eq(rca, rcb);
+        if (rca != TC_OK)
+            continue;
+        double d = tc_v3_norm(rb);
+        /* At equal eigenvalues the direction is arbitrary; only the range must agree. */
+        if (n != 17)
+            ck_assert_double_le(tc_v3_norm(tc_v3_sub(ra, rb)), 1e-10 * d);
+        ck_assert_double_eq_tol(tc_v3_norm(ra), d, 1e-12 * d);
+        if (n != 17)
+            for (int i = 0; i < 9; i++)
+                ck_assert_double_eq_tol(Ra[i], Rb[i], 1e-10);
+        ck_assert_double_eq_tol(tc_m3_det(Ra), 1.0, 1e-12);
+    }
+}
+END_TEST
+
 START_TEST(solver_rejects_garbage)
 {
     double S[9] = {0}, R[9];
@@ -305,6 +351,7 @@ static Suite *emfield_suite(void)
     tcase_add_test(tc, coupling_is_minus_gradient_of_potential);
     tcase_add_test(tc, coupling_eigenstructure);
     tcase_add_test(tc, ideal_solver_recovers_truth);
+    tcase_add_test(tc, fast_solver_matches_reference);
     tcase_add_test(tc, solver_rejects_garbage);
     tcase_add_test(tc, sphere_polarisability_limits);
     tcase_add_test(tc, permeable_sphere_meets_boundary_conditions);

@@ -68,5 +68,9 @@ int tcp_field_measure(const tcp_field *field, tc_vec3 r, const double R[9], doub
  * out_R maps sensor to transmitter frame. TC_ERR_ARG on unusable S, TC_ERR_NUMERIC if
  * LAPACK fails. */
 int tcp_solve_ideal(const double S[9], int hemisphere, tc_vec3 *out_r, double out_R[9]);
+/* The same solver computed only with tcmath's LAPACK eigen-decomposition and SVD polar
+ * factor. tcp_solve_ideal uses closed forms where they are as accurate (and falls back to
+ * this otherwise); check_emfield holds the two together. */
+int tcp_solve_ideal_reference(const double S[9], int hemisphere, tc_vec3 *out_r, double out_R[9]);
 
 #endif
