@@ -169,6 +169,9 @@ START_TEST(test_bad_args)
                      TC_ERR_ARG);
     ck_assert_int_eq(tc_simplex_minimize(1, quad, &q, x, step, NULL, NULL, -1, 0, 0, NULL, NULL),
                      TC_ERR_ARG);
+    double zero[1] = {0};
+    ck_assert_int_eq(tc_simplex_minimize(1, quad, &q, x, zero, NULL, NULL, 10, 0, 0, NULL, NULL),
+                     TC_ERR_ARG);
     x[0] = NAN;
     ck_assert_int_eq(tc_simplex_minimize(1, quad, &q, x, step, NULL, NULL, 10, 0, 0, NULL, NULL),
                      TC_ERR_ARG);

@@ -90,6 +90,8 @@ START_TEST(test_1d_stride_and_args)
     ck_assert_int_eq(tc_spline1d(5, ys, 1, 0, c2, work), TC_OK);
     ck_assert_mem_eq(c1, c2, sizeof c1);
     ck_assert_int_eq(tc_spline1d(1, y, 1, 0, c1, work), TC_ERR_ARG);
+    ck_assert_int_eq(tc_spline1d(5, y, 0, 0, c1, work), TC_ERR_ARG);
+    ck_assert_int_eq(tc_spline1d(5, y, -1, 0, c1, work), TC_ERR_ARG);
     ck_assert_int_eq(tc_spline1d(5, y, 1, 7, c1, work), TC_ERR_ARG);
     ck_assert_int_eq(tc_spline1d(5, NULL, 1, 0, c1, work), TC_ERR_ARG);
 }

@@ -70,7 +70,8 @@ int tc_simplex_minimize(int n, double (*f)(const double *x, void *ctx), void *ct
     if (n < 1 || n > TC_SIMPLEX_MAX_DIM || !f || !x || !step || max_steps < 0)
         return TC_ERR_ARG;
     for (int d = 0; d < n; d++)
-        if (!isfinite(x[d]) || !isfinite(step[d]) || (lo && hi && !(lo[d] <= hi[d])))
+        if (!isfinite(x[d]) || !isfinite(step[d]) || step[d] == 0 ||
+            (lo && hi && !(lo[d] <= hi[d])))
             return TC_ERR_ARG;
     problem pb = {n, f, ctx, lo, hi};
     double p[TC_SIMPLEX_MAX_DIM + 1][TC_SIMPLEX_MAX_DIM];

@@ -8,7 +8,7 @@
 
 /* Minimize f over x in the box [lo, hi] (either bound array may be NULL: unbounded).
  * x: in the start (clamped into the box), out the best vertex found.
- * step: initial simplex offsets, vertex i+1 = x + step[i] e_i (taken the other way, or
+ * step: initial simplex offsets (nonzero), vertex i+1 = x + step[i] e_i (taken the other way, or
  *       shortened, when that leaves the box). Trial points outside the box are mirrored
  *       back in at the wall they crossed (clamped if still outside).
  * One step = one reflection with its expansion/contraction (and, rarely, a shrink of the

@@ -55,7 +55,7 @@ static void knot_slopes(int n, const double *m, int end, double *s, double *diag
 
 int tc_spline1d(int n, const double *y, int stride, int end, double *out_c, double *work)
 {
-    if (n < 2 || !y || !out_c || !work || stride == 0 ||
+    if (n < 2 || !y || !out_c || !work || stride < 1 ||
         (end != TC_END_NOT_A_KNOT && end != TC_END_NATURAL))
         return TC_ERR_ARG;
     double *m = work, *s = work + n, *diag = work + 2 * n, *sup = work + 3 * n;

@@ -10,7 +10,7 @@
 /* 1-D interpolating cubic spline through y[0], y[stride], ..., y[(n-1)*stride] at x = 0..n-1.
  * end: TC_END_NOT_A_KNOT (n = 2: the line, n = 3: the parabola) or TC_END_NATURAL.
  * out_c[4*i + d] is the coefficient of t^d on interval i (t = x - i in [0,1]), i < n-1.
- * work: at least 4*n doubles. Returns TC_OK or TC_ERR_ARG (n < 2). */
+ * work: at least 4*n doubles. Returns TC_OK or TC_ERR_ARG (n < 2, stride < 1, bad end). */
 int tc_spline1d(int n, const double *y, int stride, int end, double *out_c, double *work);
 /* Value (and first derivative, if out_d1) at x of the spline with coefficients c from
  * tc_spline1d; the interval is clamped to [0, n-2], the edge polynomials extrapolate. */
