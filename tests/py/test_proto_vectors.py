@@ -405,3 +405,57 @@ def test_tcal_listen_unix_stream_split_writes():
                 proc.kill()
                 proc.wait()
             srv.close()
+
+
+def free_udp_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_tcal_listen_against_trackcald():
+    """Interop with the real daemon (its sim device): both transports, CSV checked here."""
+    exe = listen_bin()
+    daemon = os.path.join(BIN, "trackcald")
+    if not os.access(daemon, os.X_OK):
+        pytest.skip("trackcald not built")
+    with tempfile.TemporaryDirectory() as d:
+        sock, port = os.path.join(d, "t.sock"), free_udp_port()
+        log = open(os.path.join(d, "daemon.log"), "w")
+        proc = subprocess.Popen([daemon, "--device", "sim:clean,sensors=3,rate=100", "--unix", sock,
+                                 "--udp", "127.0.0.1:%d" % port], stderr=log)
+        try:
+            for _ in range(100):
+                if os.path.exists(sock):
+                    break
+                time.sleep(0.05)
+            for args in (["--unix", sock], ["--udp", "127.0.0.1:%d" % port, "--raw"]):
+                r = subprocess.run([exe] + args + ["--csv", "--count", "30", "--timeout", "10"],
+                                   capture_output=True, text=True, timeout=20)
+                assert r.returncode == 0, r.stderr
+                rows = list(csv.DictReader(io.StringIO(r.stdout)))
+                assert len(rows) == 30
+                frames = {}
+                for row in rows:
+                    q = [float(row[k]) for k in ("qw", "qx", "qy", "qz")]
+                    assert abs(math.sqrt(sum(v * v for v in q)) - 1) < 1e-3
+                    assert row["region"] in ("grid", "shell", "outside")
+                    assert 0 <= int(row["level"]) <= 3
+                    assert 1 <= int(row["sensor"]) <= 3
+                    frames.setdefault(int(row["frame"]), []).append(int(row["sensor"]))
+                    assert bool(int(row["flags"]) & 0x4000) == (row["sensor"] == "3"), row
+                    if "--raw" in args:
+                        assert int(row["flags"]) & 0x8000 and row["raw_qz"] != ""
+                # sensors of one frame arrive together, in order, the last one flagged
+                full = [s for f, s in sorted(frames.items())[1:-1]]
+                assert full and all(s == [1, 2, 3] for s in full), frames
+                assert "0 messages lost in transit" in r.stderr
+            r = subprocess.run([exe, "--unix", sock, "--status", "--timeout", "5"],
+                               capture_output=True, text=True, timeout=10)
+            assert r.returncode == 0 and "status: streaming" in r.stdout, r.stdout + r.stderr
+        finally:
+            proc.terminate()
+            proc.wait(timeout=10)
+            log.close()
