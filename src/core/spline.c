@@ -210,31 +210,30 @@ void tc_tricubic_fini(tc_tricubic *spline)
     memset(spline, 0, sizeof *spline);
 }
 
-/* Value and (optionally) the Jacobian of one cell's polynomials at local (tu, tv, tw). */
+/* Value and (optionally) the Jacobian of one cell's polynomials at local (tu, tv, tw).
+ * Contracted along w first: coef[a + 4b + 16g] for one g is 16 contiguous numbers, so each
+ * Horner step is one vectorizable sweep; then along v (4 contiguous), then u. */
 static inline void eval_cell(const double *cc, int nc, double tu, double tv, double tw,
                              double *out, double *jac)
 {
     for (int comp = 0; comp < nc; comp++, cc += 64) {
-        /* Horner along u for each of the 16 (b, g) rows, then along v, then along w. */
-        double f[16], fu[16];
+        double f[16], fw[16];
         for (int r = 0; r < 16; r++) {
-            const double *p = cc + 4 * r;
-            f[r] = p[0] + tu * (p[1] + tu * (p[2] + tu * p[3]));
-            fu[r] = p[1] + tu * (2 * p[2] + tu * 3 * p[3]);
+            f[r] = cc[r] + tw * (cc[16 + r] + tw * (cc[32 + r] + tw * cc[48 + r]));
+            fw[r] = cc[16 + r] + tw * (2 * cc[32 + r] + tw * 3 * cc[48 + r]);
         }
-        double g[4], gu[4], gv[4];
-        for (int r = 0; r < 4; r++) {
-            const double *p = f + 4 * r, *pu = fu + 4 * r;
-            g[r] = p[0] + tv * (p[1] + tv * (p[2] + tv * p[3]));
-            gu[r] = pu[0] + tv * (pu[1] + tv * (pu[2] + tv * pu[3]));
-            gv[r] = p[1] + tv * (2 * p[2] + tv * 3 * p[3]);
+        double g[4], gw[4], gv[4];
+        for (int a = 0; a < 4; a++) {
+            g[a] = f[a] + tv * (f[4 + a] + tv * (f[8 + a] + tv * f[12 + a]));
+            gw[a] = fw[a] + tv * (fw[4 + a] + tv * (fw[8 + a] + tv * fw[12 + a]));
+            gv[a] = f[4 + a] + tv * (2 * f[8 + a] + tv * 3 * f[12 + a]);
         }
-        out[comp] = g[0] + tw * (g[1] + tw * (g[2] + tw * g[3]));
+        out[comp] = g[0] + tu * (g[1] + tu * (g[2] + tu * g[3]));
         if (jac) {
             double *jr = jac + 3 * comp;
-            jr[0] = gu[0] + tw * (gu[1] + tw * (gu[2] + tw * gu[3]));
-            jr[1] = gv[0] + tw * (gv[1] + tw * (gv[2] + tw * gv[3]));
-            jr[2] = g[1] + tw * (2 * g[2] + tw * 3 * g[3]);
+            jr[0] = g[1] + tu * (2 * g[2] + tu * 3 * g[3]);
+            jr[1] = gv[0] + tu * (gv[1] + tu * (gv[2] + tu * gv[3]));
+            jr[2] = gw[0] + tu * (gw[1] + tu * (gw[2] + tu * gw[3]));
         }
     }
 }
