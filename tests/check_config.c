@@ -155,6 +155,10 @@ static const struct { const char *section, *key, *value; } bad_values[] = {
     {"device", "device", "sim:clean,rate=5000"},
     {"device", "device", "sim:clean,baud=9600"},
     {"device", "device", "sim:clean,,rate=5"},
+    {"device", "device", "sim:clean,fast"},
+    {"device", "device", "flock:/dev/x,jump=-1"},
+    {"device", "device", "fastrak:/dev/x,jump=far"},
+    {"device", "device", "flock:/dev/x,fast=1"},
     {"device", "watchdog", "0.05"},
     {"device", "watchdog", "61"},
     {"device", "watchdog", "two"},
@@ -227,6 +231,7 @@ START_TEST(test_good_edges)
         "[udp]\nmulticast_ttl = 0\n", "[udp]\nmulticast = 224.0.0.1:1\n", "[log]\nlevel = error\n",
         "[device]\ndevice = flock:/dev/x,ert,sensors=13\n", "[device]\ndevice = fastrak:/dev/x,stations=4\n",
         "[device]\ndevice = flock:/dev/pts/3,transport=tty,hemisphere=x\n",
+        "[device]\ndevice = flock:/dev/x,jump=0,fast\n",
     };
     for (size_t i = 0; i < sizeof good / sizeof good[0]; i++) {
         tcd_config c;
@@ -300,7 +305,7 @@ END_TEST
 START_TEST(test_device_spec_roundtrip)
 {
     static const char *const specs[] = {"flock:/dev/ttyS0,sensors=4,ert,hemisphere=+y,baud=38400",
-                                        "fastrak:/dev/ttyUSB1,stations=2,baud=115200",
+                                        "fastrak:/dev/ttyUSB1,stations=2,baud=115200,jump=5,fast",
                                         "sim:high-warp,sensors=3,rate=120", "flock:/dev/x,range=72"};
     for (size_t i = 0; i < sizeof specs / sizeof specs[0]; i++) {
         tcd_device_spec a, b;
@@ -316,6 +321,8 @@ START_TEST(test_device_spec_roundtrip)
         ck_assert_int_eq(a.range, b.range);
         ck_assert_int_eq(a.baud, b.baud);
         ck_assert_double_eq(a.rate, b.rate);
+        ck_assert_double_eq(a.jump, b.jump);
+        ck_assert_int_eq(a.fast_startup, b.fast_startup);
     }
     tcd_device_spec d;
     ck_assert_int_eq(tcd_device_spec_parse("sim:clean", &d, err, sizeof err), 0);
@@ -323,6 +330,9 @@ START_TEST(test_device_spec_roundtrip)
     ck_assert_double_gt(d.rate, 0);
     ck_assert_int_eq(tcd_device_spec_parse("flock:/dev/pts/1,transport=serialport", &d, err, sizeof err), 0);
     ck_assert_int_eq(d.transport, TCD_TRANSPORT_SERIALPORT);
+    ck_assert_double_eq(d.jump, TCD_DEFAULT_JUMP_IN); /* serial devices get the jump filter by default */
+    ck_assert_int_eq(tcd_device_spec_parse("fastrak:/dev/x,jump=0", &d, err, sizeof err), 0);
+    ck_assert_double_eq(d.jump, 0);
     ck_assert_int_eq(tcd_device_spec_parse("clean", &d, err, sizeof err), -1);
     ck_assert_int_eq(tcd_device_spec_parse("", &d, err, sizeof err), -1);
 }

@@ -232,6 +232,14 @@ static int spec_option(tcd_device_spec *dev, const char *opt, char *err, size_t 
         dev->range = 144;
         return 0;
     }
+    if (strcmp(key, "jump") == 0 && serial) {
+        if (!val || parse_double(val, &d) < 0 || d < 0 || d > 1000) {
+            snprintf(err, errlen, "jump: expected 0..1000 (inches, 0 = off), got '%s'", val ? val : "");
+            return -1;
+        }
+        dev->jump = d;
+        return 0;
+    }
     if (strcmp(key, "fast") == 0 && serial && !val) {
         dev->fast_startup = 1;
         return 0;
@@ -275,8 +283,8 @@ static int spec_option(tcd_device_spec *dev, const char *opt, char *err, size_t 
         }
         return 0;
     }
-    static const char *const expect[] = {"sensors, rate", "baud, sensors, ert, hemisphere, range, transport, fast",
-                                         "baud, stations, transport, fast"};
+    static const char *const expect[] = {"sensors, rate", "baud, sensors, ert, hemisphere, range, transport, jump, fast",
+                                         "baud, stations, transport, jump, fast"};
     snprintf(err, errlen, "unknown option '%s'; expected one of %s", key, expect[dev->kind]);
     return -1;
 }
@@ -295,9 +303,11 @@ int tcd_device_spec_parse(const char *spec, tcd_device_spec *out_dev, char *err,
         dev.kind = TCD_DEV_FLOCK;
         dev.sensors = 1;
         dev.range = 36;
+        dev.jump = TCD_DEFAULT_JUMP_IN;
     } else if (colon && kl == 7 && strncmp(spec, "fastrak", 7) == 0) {
         dev.kind = TCD_DEV_FASTRAK;
         dev.sensors = 1;
+        dev.jump = TCD_DEFAULT_JUMP_IN;
     } else {
         snprintf(err, errlen, "expected flock:PATH, fastrak:PATH or sim:SCENE, got '%s'", spec);
         return -1;
@@ -358,6 +368,8 @@ void tcd_device_spec_format(const tcd_device_spec *dev, char *buf, size_t len)
     }
     if (n > 0 && (size_t)n < len && dev->baud)
         n += snprintf(buf + n, len - (size_t)n, ",baud=%d", dev->baud);
+    if (n > 0 && (size_t)n < len && dev->jump != TCD_DEFAULT_JUMP_IN)
+        n += snprintf(buf + n, len - (size_t)n, ",jump=%g", dev->jump);
     if (n > 0 && (size_t)n < len && dev->fast_startup)
         snprintf(buf + n, len - (size_t)n, ",fast");
 }

@@ -10,6 +10,7 @@
 #define TCD_PATH_MAX 256
 #define TCD_MAX_ALLOW 16
 #define TCD_MAX_SENSORS 14
+#define TCD_DEFAULT_JUMP_IN 2.0 /* farther than a hand moves in one 10 ms sample */
 
 enum tcd_dev_kind { TCD_DEV_SIM = 0, TCD_DEV_FLOCK = 1, TCD_DEV_FASTRAK = 2 };
 enum tcd_transport_kind { TCD_TRANSPORT_AUTO = 0, TCD_TRANSPORT_TTY = 1, TCD_TRANSPORT_SERIALPORT = 2 };
@@ -30,6 +31,9 @@ typedef struct {
     double rate;              /* sim: poses per second per sensor */
     int transport;            /* enum tcd_transport_kind */
     int fast_startup;         /* serial: millisecond start-up waits (emulators, tests) */
+    double jump;              /* serial: drop a record that moves farther than this (inches)
+                               * from the sensor's previous one; 0 = off. The Flock and
+                               * Fastrak have no checksum: this catches flipped high bits. */
 } tcd_device_spec;
 
 /* An IPv4 network, a.b.c.d/len (host byte order). */

@@ -2,11 +2,11 @@
 #include "daemon/devmgr.h"
 
 #include "daemon/batch.h"
-#include "daemon/devport.h"
 #include "daemon/log.h"
 #include "daemon/simdev.h"
 #include "devices/fastrak.h"
 #include "devices/flock.h"
+#include "transport/transport.h"
 
 #include <errno.h>
 #include <stdarg.h>
@@ -27,12 +27,14 @@ struct tcd_devmgr {
     int logged_state;          /* what was last logged, to log each transition once */
     char logged_text[TCW_TEXT_STR_MAX + 1];
     char desc[TCW_NAME_STR_MAX + 1];
+    int busy_at_start;         /* the port was locked by someone else when we started */
     int failing;               /* in a failure episode: retries log at debug level only */
     unsigned attempts;         /* reopen attempts in this episode */
 
     tcd_simdev *sim;
 
-    int fd;
+    tct_port *port;            /* NULL = closed */
+    int fd;                    /* tct_fd(port) while open */
     int64_t reopen_at;
     int64_t last_record_ns;
     int64_t step_at;           /* start-up: next step call */
@@ -117,6 +119,7 @@ int tcd_devmgr_create(const tcd_config *cfg, tcd_devmgr **out_dm, char *err, siz
         dm->fcfg.group = dm->fcfg.nbirds > 1 || dm->fcfg.erc;
         dm->fcfg.range_in = dm->spec.range ? dm->spec.range : 36;
         dm->fcfg.hemisphere = dm->spec.hemisphere; /* same order as the 'L' table */
+        dm->fcfg.jump_in = dm->spec.jump;
         if (dm->spec.fast_startup)
             tcd_flock_timing_fast(&dm->ftim);
         else
@@ -131,6 +134,7 @@ int tcd_devmgr_create(const tcd_config *cfg, tcd_devmgr **out_dm, char *err, siz
     case TCD_DEV_FASTRAK:
         tcd_fastrak_cfg_default(&dm->kcfg);
         dm->kcfg.nstations = dm->spec.sensors > 0 ? dm->spec.sensors : 1;
+        dm->kcfg.jump_in = dm->spec.jump;
         if (dm->spec.fast_startup)
             tcd_fastrak_timing_fast(&dm->ktim);
         else
@@ -153,8 +157,8 @@ int tcd_devmgr_create(const tcd_config *cfg, tcd_devmgr **out_dm, char *err, siz
 
 static void close_port(tcd_devmgr *dm)
 {
-    if (dm->fd >= 0)
-        tcd_devport_close(dm->fd);
+    tct_close(dm->port);
+    dm->port = NULL;
     dm->fd = -1;
 }
 
@@ -176,8 +180,8 @@ void tcd_devmgr_destroy(tcd_devmgr *dm)
     if (dm->fd >= 0 && dm->state == TCW_DEV_STREAMING) {
         uint8_t bye[2];
         size_t n = dm->spec.kind == TCD_DEV_FLOCK ? tcd_flock_shutdown_bytes(bye) : tcd_fastrak_shutdown_bytes(bye);
-        if (write(dm->fd, bye, n) < 0)
-            tcd_debug("device %s: shutdown bytes not sent: %s", dm->desc, strerror(errno));
+        if (tct_write(dm->port, bye, n) < (long)n)
+            tcd_debug("device %s: shutdown bytes not sent", dm->desc);
     }
     close_port(dm);
     tcd_simdev_destroy(dm->sim);
@@ -187,7 +191,7 @@ void tcd_devmgr_destroy(tcd_devmgr *dm)
 /* Execute what the start-up machine asked for. */
 static int do_action(tcd_devmgr *dm, const tcd_action *a)
 {
-    if (a->rts != TCD_RTS_KEEP && !dm->no_rts && tcd_devport_set_rts(dm->fd, a->rts) < 0) {
+    if (a->rts != TCD_RTS_KEEP && !dm->no_rts && tct_set_rts(dm->port, a->rts) != TCT_OK) {
         /* No modem control (a pty): not an error, the machine skips the RTS waits. */
         dm->no_rts = 1;
         if (dm->spec.kind == TCD_DEV_FLOCK)
@@ -195,12 +199,10 @@ static int do_action(tcd_devmgr *dm, const tcd_action *a)
         tcd_debug("device %s: no RTS control on this port", dm->desc);
     }
     if (a->flush_input)
-        tcd_devport_flush_input(dm->fd);
+        tct_flush_input(dm->port);
     size_t off = 0;
     while (off < a->tx_len) {
-        ssize_t w = write(dm->fd, a->tx + off, a->tx_len - off);
-        if (w < 0 && errno == EINTR)
-            continue;
+        long w = tct_write(dm->port, a->tx + off, a->tx_len - off);
         if (w <= 0)
             return -1; /* a 64-byte command that does not fit an idle port: treat as hang-up */
         off += (size_t)w;
@@ -224,8 +226,7 @@ static void startup_step(tcd_devmgr *dm, int64_t now_ns, const uint8_t *rx, size
             return;
         }
         if (do_action(dm, &a) < 0) {
-            set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "write failed during start-up: %s",
-                      strerror(errno));
+            set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "write failed during start-up");
             schedule_reopen(dm, now_ns);
             return;
         }
@@ -248,15 +249,24 @@ static void startup_step(tcd_devmgr *dm, int64_t now_ns, const uint8_t *rx, size
 
 static void open_port(tcd_devmgr *dm, int64_t now_ns)
 {
-    char why[200];
-    dm->fd = tcd_devport_open(dm->spec.path, dm->spec.baud, why, sizeof why);
-    if (dm->fd < 0) {
+    char why[TCT_ERR_MAX];
+    int baud = dm->spec.baud ? dm->spec.baud : dm->spec.kind == TCD_DEV_FLOCK ? 38400 : 115200;
+    int rc = tct_open(dm->spec.path, baud, dm->spec.transport, &dm->port, why, sizeof why);
+    if (rc != TCT_OK) {
+        dm->port = NULL;
+        if (rc == TCT_ERR_BUSY && !dm->failing && dm->attempts == 0) {
+            /* Another daemon (or program) owns the port at start: say so and give up. */
+            set_state(dm, TCW_DEV_FAILED, TCD_LOG_ERR, "%s", why);
+            dm->busy_at_start = 1;
+            return;
+        }
         set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "cannot open: %s; retrying", why);
         schedule_reopen(dm, now_ns);
         return;
     }
+    dm->fd = tct_fd(dm->port);
     dm->no_rts = 0;
-    int rc = dm->spec.kind == TCD_DEV_FLOCK ? tcd_flock_startup_init(&dm->fsm, &dm->fcfg, &dm->ftim)
+    rc = dm->spec.kind == TCD_DEV_FLOCK ? tcd_flock_startup_init(&dm->fsm, &dm->fcfg, &dm->ftim)
                                              : tcd_fastrak_startup_init(&dm->ksm, &dm->kcfg, &dm->ktim);
     if (rc != TC_OK) {
         set_state(dm, TCW_DEV_FAILED, TCD_LOG_ERR, "start-up configuration rejected");
@@ -338,19 +348,11 @@ static void read_port(tcd_devmgr *dm, int64_t now_ns, tcd_frame_fn fn, void *ctx
     /* Bounded per wake-up so a flooding device cannot starve the rest of the loop. */
     for (int round = 0; round < 4 && dm->fd >= 0; round++) {
         uint8_t buf[READ_CHUNK];
-        ssize_t r = read(dm->fd, buf, sizeof buf);
-        if (r < 0 && errno == EINTR)
-            continue;
-        if (r < 0 && (errno == EAGAIN || errno == EWOULDBLOCK))
-            return;
+        long r = tct_read(dm->port, buf, sizeof buf);
+        if (r == 0)
+            return; /* nothing more now (the transport reports end of file as TCT_ERR_CLOSED) */
         if (r < 0) {
-            char why[96];
-            snprintf(why, sizeof why, "read error: %s", strerror(errno));
-            hangup(dm, now_ns, why);
-            return;
-        }
-        if (r == 0) { /* end of file: the other side is gone, not "no data" */
-            hangup(dm, now_ns, "hang-up (end of file)");
+            hangup(dm, now_ns, r == TCT_ERR_CLOSED ? "hang-up (end of file)" : tct_strerror((int)r));
             return;
         }
         if (dm->state == TCW_DEV_STARTING) {
@@ -421,6 +423,8 @@ void tcd_devmgr_service(tcd_devmgr *dm, short revents, int64_t now_ns, tcd_frame
 
 int tcd_devmgr_state(const tcd_devmgr *dm) { return dm->state; }
 
+int tcd_devmgr_fatal(const tcd_devmgr *dm) { return dm->busy_at_start; }
+
 void tcd_devmgr_status(const tcd_devmgr *dm, tcw_status_msg *st)
 {
     st->state = (uint8_t)dm->state;
@@ -434,9 +438,12 @@ void tcd_devmgr_status(const tcd_devmgr *dm, tcw_status_msg *st)
         st->bytes_dropped = dm->flx.stats.bytes_dropped;
         st->resyncs = dm->flx.stats.resyncs;
     } else if (dm->spec.kind == TCD_DEV_FASTRAK) {
+        /* BAD_HEADER counts abandoned sync candidates while hunting, not records: those show
+         * in bytes_dropped and resyncs. */
         st->records_dropped = 0;
         for (int i = 0; i < TCD_FASTRAK_BAD_COUNT; i++)
-            st->records_dropped += dm->klx.stats.records_bad[i];
+            if (i != TCD_FASTRAK_BAD_HEADER)
+                st->records_dropped += dm->klx.stats.records_bad[i];
         st->bytes_dropped = dm->klx.stats.bytes_dropped;
         st->resyncs = dm->klx.stats.resyncs;
     }

@@ -30,6 +30,9 @@ int tcd_devmgr_pollfd(const tcd_devmgr *dm, struct pollfd *pfd);
 int64_t tcd_devmgr_deadline(const tcd_devmgr *dm);
 /* revents of the device fd (0 when called for the deadline). */
 void tcd_devmgr_service(tcd_devmgr *dm, short revents, int64_t now_ns, tcd_frame_fn fn, void *ctx);
+/* 1 if the device cannot be used at all (its port is locked by another process at start):
+ * the daemon should exit rather than fight over the port. */
+int tcd_devmgr_fatal(const tcd_devmgr *dm);
 /* enum tcw_device_state */
 int tcd_devmgr_state(const tcd_devmgr *dm);
 /* Device fields of a STATUS: state, nsensors, record counters, rate, device, state_text. */

@@ -255,6 +255,13 @@ int tcd_daemon_run(tcd_daemon *d)
     d->running = 1;
     d->next_status_ns = now;
     tcd_devmgr_start(d->dev, now);
+    if (tcd_devmgr_fatal(d->dev)) {
+        free(pfd);
+        return 1;
+    }
+    d->last_state = tcd_devmgr_state(d->dev);
+    d->last_level = tcd_calhold_level(&d->cal);
+    d->last_calib_id = d->cal.id;
     tcd_notify_send(&d->notify, "READY=1");
     status_notify(d);
     tcd_notice("started (%s)", TCD_VERSION);

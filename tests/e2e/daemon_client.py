@@ -5,7 +5,8 @@ from proto/PROTOCOL.md (independent of the C codec), plus a sd_notify listener.
 Each subcommand checks what it is told to and exits 1 with one line on stderr if a check
 fails, so the shell tests stay short.
 
-  unix PATH --seconds S [--min-poses N] [--expect-calib ID] [--same-calib] [--max-gap-ms MS]
+  unix PATH --seconds S [--min-poses N] [--expect-calib ID] [--max-gap-ms MS] [--no-gaps]
+            [--expect-level L] [--max-jump IN] [--sensors N] [--min-dropped N]
   udp HOST PORT --seconds S [--min-poses N]
   udp-abuse HOST PORT
   hold PATH --seconds S          connect and never read
@@ -100,7 +101,10 @@ def check_pose(d):
 
 
 class Stats:
-    def __init__(self):
+    def __init__(self, max_jump=0.0, nsensors=0):
+        self.max_jump = max_jump
+        self.nsensors = nsensors
+        self.last_pos = {}
         self.types = {}
         self.poses = []
         self.status = []
@@ -117,6 +121,14 @@ class Stats:
         if mtype == T_POSE:
             d = decode_pose(payload)
             check_pose(d)
+            if self.nsensors and not 1 <= d["sensor"] <= self.nsensors:
+                fail("pose from sensor %d (device has %d)" % (d["sensor"], self.nsensors))
+            prev = self.last_pos.get(d["sensor"])
+            if self.max_jump and prev is not None:
+                jump = math.dist(prev, d["pos"])
+                if jump > self.max_jump:
+                    fail("sensor %d jumped %.3f in between poses: a corrupt record was published" % (d["sensor"], jump))
+            self.last_pos[d["sensor"]] = d["pos"]
             if self.poses and d["frame"] < self.poses[-1]["frame"]:
                 fail("frame counter went back: %d after %d" % (d["frame"], self.poses[-1]["frame"]))
             self.poses.append(d)
@@ -131,7 +143,7 @@ def cmd_unix(a):
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     s.connect(a.path)
     s.settimeout(0.2)
-    st = Stats()
+    st = Stats(a.max_jump, a.sensors)
     buf = b""
     end = time.monotonic() + a.seconds
     first = True
@@ -173,6 +185,8 @@ def report(st, a):
         fail("calibration ids %s, expected only %s" % (summary["calib_ids"], a.expect_calib))
     if a.max_gap_ms and st.max_gap_s * 1000 > a.max_gap_ms:
         fail("pose stream interrupted for %.0f ms (max %d)" % (st.max_gap_s * 1000, a.max_gap_ms))
+    if summary["dropped"] < a.min_dropped:
+        fail("daemon reports %d dropped records, expected >= %d" % (summary["dropped"], a.min_dropped))
     if a.expect_level is not None and summary["levels"] != [a.expect_level]:
         fail("levels %s, expected [%d]" % (summary["levels"], a.expect_level))
 
@@ -222,7 +236,7 @@ def cmd_udp(a):
     if d is not None:
         fail("daemon sent 0x%04x before CONFIRM" % msgs[0][0])
     s.send(msg(T_CONFIRM, 2, struct.pack(">IIQQ", 3000, 2, nonce, cookie)))
-    st = Stats()
+    st = Stats(a.max_jump, a.sensors)
     got_subscribed = False
     end = time.monotonic() + a.seconds
     renew_at = time.monotonic() + 1.0
@@ -348,6 +362,9 @@ def main():
         p.add_argument("--expect-level", type=int)
         p.add_argument("--max-gap-ms", type=int, default=0)
         p.add_argument("--no-gaps", action="store_true")
+        p.add_argument("--max-jump", type=float, default=0.0)
+        p.add_argument("--sensors", type=int, default=0)
+        p.add_argument("--min-dropped", type=int, default=0)
     p = sub.add_parser("udp-abuse")
     p.add_argument("host")
     p.add_argument("port", type=int)
