@@ -4,6 +4,7 @@
  * refusals, sequence-gap counting; then the real tcal-listen binary against the fake. */
 #include <check.h>
 #include <errno.h>
+#include <arpa/inet.h>
 #include <netinet/in.h>
 #include <poll.h>
 #include <signal.h>
@@ -420,6 +421,50 @@ START_TEST(udp_garbage_and_gaps)
 }
 END_TEST
 
+START_TEST(multicast_member)
+{
+    /* a port of our own for the group: derived from the pid, retried if taken */
+    tcc *cl = NULL;
+    uint16_t port = 0;
+    for (int i = 0; i < 20 && !cl; i++) {
+        port = (uint16_t)(40000 + (getpid() * 7 + i * 131) % 20000);
+        if (tcc_open_multicast("239.255.38.85", port, "127.0.0.1", &cl) != 0)
+            cl = NULL;
+    }
+    ck_assert_msg(cl != NULL, "cannot join 239.255.38.85 on 127.0.0.1");
+    ck_assert_int_eq(tcc_state(cl), TCC_MULTICAST);
+    ck_assert_int_eq(tcc_timeout_ms(cl), -1);
+    tcw_msg c;
+    tcw_msg_init(&c, TCW_GET_STATUS, 0);
+    ck_assert_int_eq(tcc_send_control(cl, &c, NULL), TCC_ERR_ARG);
+    ck_assert_int_eq(tcc_open_multicast("10.0.0.1", port, NULL, &(tcc *){ NULL }), TCC_ERR_RESOLVE);
+
+    int fd = socket(AF_INET, SOCK_DGRAM, 0);
+    struct in_addr lo = { htonl(INADDR_LOOPBACK) };
+    unsigned char loop = 1;
+    ck_assert_int_eq(setsockopt(fd, IPPROTO_IP, IP_MULTICAST_IF, &lo, sizeof lo), 0);
+    ck_assert_int_eq(setsockopt(fd, IPPROTO_IP, IP_MULTICAST_LOOP, &loop, sizeof loop), 0);
+    struct sockaddr_in to;
+    memset(&to, 0, sizeof to);
+    to.sin_family = AF_INET;
+    to.sin_port = htons(port);
+    inet_pton(AF_INET, "239.255.38.85", &to.sin_addr);
+    tcw_msg m[3] = { make_status(1), make_pose(0, 2, 1.5, 0), make_pose(1, 5, 2.5, 0) };
+    uint8_t buf[TCW_MAX_DGRAM];
+    size_t len = pack(buf, sizeof buf, m, 3);
+    ck_assert_int_eq(sendto(fd, buf, len, 0, (struct sockaddr *)&to, sizeof to), (ssize_t)len);
+    tcw_msg got[3];
+    ck_assert_int_eq(drain(cl, got, 3, 1000), 3);
+    ck_assert_uint_eq(got[0].type, TCW_STATUS);
+    ck_assert(got[2].u.pose.pose.p.x == 2.5);
+    tcc_stats st;
+    tcc_get_stats(cl, &st);
+    ck_assert_uint_eq(st.lost, 2); /* seq 3 and 4 */
+    close(fd);
+    tcc_close(cl);
+}
+END_TEST
+
 /* ---- fake Unix-socket daemon ---- */
 
 static char g_dir[40], g_path[100];
@@ -776,6 +821,7 @@ static Suite *client_suite(void)
     tcase_add_test(tc, udp_lease_renewal_and_stale_cookie);
     tcase_add_test(tc, udp_refusals);
     tcase_add_test(tc, udp_garbage_and_gaps);
+    tcase_add_test(tc, multicast_member);
     tcase_add_test(tc, unix_stream_session);
     tcase_add_test(tc, tcal_listen_unix_csv);
     tcase_add_test(tc, tcal_listen_udp_raw_csv);

@@ -1,9 +1,9 @@
 /*
  * trackcal/client.h — client side of the trackcald wire protocol (library trackcal-client).
  *
- * One tcc is one connection: a Unix stream socket (HELLO, STATUS, then POSEs) or a UDP
+ * One tcc is one connection: a Unix stream socket (HELLO, STATUS, then POSEs), a UDP
  * subscription (SUBSCRIBE -> CHALLENGE -> SUBSCRIBE_CONFIRM -> SUBSCRIBED, renewed at a
- * third of the lease). No threads: the library does its work inside tcc_next() / tcc_poll().
+ * third of the lease) or membership of the daemon's multicast group. No threads: the library does its work inside tcc_next() / tcc_poll().
  * For an event loop, poll tcc_fd() for input with a timeout of at most tcc_timeout_ms(),
  * then call tcc_poll() and drain with tcc_next(cl, &msg, 0).
  *
@@ -37,7 +37,8 @@ enum tcc_state {
     TCC_SUBSCRIBING = 1, /* UDP: SUBSCRIBE sent, waiting for CHALLENGE */
     TCC_CONFIRMING = 2,  /* UDP: cookie echoed, waiting for SUBSCRIBED */
     TCC_SUBSCRIBED = 3,  /* UDP: lease held, messages flowing */
-    TCC_FAILED = 4       /* refused or closed; tcc_next() returns the error */
+    TCC_FAILED = 4,      /* refused or closed; tcc_next() returns the error */
+    TCC_MULTICAST = 5    /* member of the daemon's multicast group (receive only) */
 };
 
 /* UDP handshake timing (ms). */
@@ -62,6 +63,10 @@ int tcc_open_unix(const char *path, tcc **out_cl);
  * inside tcc_next()/tcc_poll(). */
 int tcc_open_udp(const char *host, uint16_t port, uint32_t lease_ms, uint32_t options,
                  tcc **out_cl);
+/* Join the daemon's IPv4 multicast group (PROTOCOL.md 4.3) on the interface with address
+ * iface (NULL = the kernel's choice). One-way: no handshake, no control. Anyone on the
+ * network can send to a group, so treat what arrives as unauthenticated. */
+int tcc_open_multicast(const char *group, uint16_t port, const char *iface, tcc **out_cl);
 /* Unsubscribe (UDP, best effort), close, free. NULL is fine. */
 void tcc_close(tcc *cl);
 
@@ -77,7 +82,7 @@ int tcc_next(tcc *cl, tcw_msg *out, int timeout_ms);
 
 /* Send a control message (RELOAD, GET_STATUS, SET_LEVEL; SUBSCRIBE on a stream sets the
  * options). Its seq is chosen here and stored in *out_seq (may be NULL) so the caller can
- * match the ACK / ERROR. */
+ * match the ACK / ERROR. TCC_ERR_ARG on a multicast client. */
 int tcc_send_control(tcc *cl, const tcw_msg *msg, uint32_t *out_seq);
 /* Change the options: stream -> sends SUBSCRIBE now; UDP -> used from the next CONFIRM. */
 int tcc_set_options(tcc *cl, uint32_t options);

@@ -28,7 +28,8 @@ extern "C" {
 #define TCW_HEADER_LEN 12
 #define TCW_MAX_MSG_LEN 4096  /* larger length fields are TCW_ERR_BADLEN */
 #define TCW_MAX_DGRAM 1472    /* a sender never puts more than this in one UDP datagram */
-#define TCW_DEFAULT_PORT 3884 /* VRPN is 3883 */
+#define TCW_DEFAULT_PORT 3884       /* UDP subscriptions (VRPN is 3883) */
+#define TCW_DEFAULT_MCAST_PORT 3885 /* multicast group, PROTOCOL.md 4.3 */
 
 typedef enum {
     TCW_OK = 0,

@@ -1,11 +1,13 @@
-/* client — trackcald client: Unix stream or UDP subscription with cookie handshake and
- * lease renewal, driven from tcc_next()/tcc_poll() (no threads, no blocking beyond the
- * caller's timeout). Wire format: proto/PROTOCOL.md. */
+/* client — trackcald client: Unix stream, UDP subscription with cookie handshake and
+ * lease renewal, or multicast member; driven from tcc_next()/tcc_poll() (no threads, no
+ * blocking beyond the caller's timeout). Wire format: proto/PROTOCOL.md. */
 #include "trackcal/client.h"
 
 #include <errno.h>
 #include <fcntl.h>
+#include <arpa/inet.h>
 #include <netdb.h>
+#include <netinet/in.h>
 #include <poll.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -19,6 +21,7 @@
 struct tcc {
     int fd;
     int udp;
+    int mcast;             /* multicast member: udp, but no subscription */
     int state;             /* enum tcc_state */
     int fail_err;          /* error returned once state is TCC_FAILED */
     uint32_t tx_seq;
@@ -215,6 +218,44 @@ int tcc_open_udp(const char *host, uint16_t port, uint32_t lease_ms, uint32_t op
     return 0;
 }
 
+int tcc_open_multicast(const char *group, uint16_t port, const char *iface, tcc **out_cl)
+{
+    if (!group || !out_cl)
+        return TCC_ERR_ARG;
+    struct ip_mreq mreq;
+    memset(&mreq, 0, sizeof mreq);
+    if (inet_pton(AF_INET, group, &mreq.imr_multiaddr) != 1 ||
+        !IN_MULTICAST(ntohl(mreq.imr_multiaddr.s_addr)))
+        return TCC_ERR_RESOLVE;
+    mreq.imr_interface.s_addr = htonl(INADDR_ANY);
+    if (iface && inet_pton(AF_INET, iface, &mreq.imr_interface) != 1)
+        return TCC_ERR_RESOLVE;
+    tcc *cl = tcc_alloc();
+    if (!cl)
+        return TCC_ERR_NOMEM;
+    cl->udp = 1;
+    cl->mcast = 1;
+    cl->state = TCC_MULTICAST;
+    /* bound to the group address: other traffic to this port is not ours */
+    struct sockaddr_in sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sin_family = AF_INET;
+    sa.sin_port = htons(port);
+    sa.sin_addr = mreq.imr_multiaddr;
+    int one = 1;
+    cl->fd = socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
+    if (cl->fd < 0 || setsockopt(cl->fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one) < 0 ||
+        bind(cl->fd, (struct sockaddr *)&sa, sizeof sa) < 0 ||
+        setsockopt(cl->fd, IPPROTO_IP, IP_ADD_MEMBERSHIP, &mreq, sizeof mreq) < 0) {
+        int e = errno;
+        tcc_close(cl);
+        errno = e;
+        return TCC_ERR_SYS;
+    }
+    *out_cl = cl;
+    return 0;
+}
+
 void tcc_close(tcc *cl)
 {
     if (!cl)
@@ -242,7 +283,7 @@ void tcc_get_stats(const tcc *cl, tcc_stats *out_stats)
 
 int tcc_timeout_ms(const tcc *cl)
 {
-    if (!cl || !cl->udp || cl->state == TCC_FAILED)
+    if (!cl || !cl->udp || cl->mcast || cl->state == TCC_FAILED)
         return -1;
     int64_t due = cl->next_send_ms;
     if (cl->state == TCC_SUBSCRIBED && cl->lease_end_ms < due)
@@ -254,7 +295,7 @@ int tcc_timeout_ms(const tcc *cl)
 /* Resends, renewals, lost leases. */
 static int run_timers(tcc *cl, int64_t now)
 {
-    if (!cl->udp || cl->state == TCC_FAILED)
+    if (!cl->udp || cl->mcast || cl->state == TCC_FAILED)
         return 0;
     if (cl->state == TCC_SUBSCRIBED && now >= cl->lease_end_ms) {
         /* renewals went unanswered for a whole lease: the daemon forgot us (or restarted) */
@@ -287,7 +328,7 @@ static int run_timers(tcc *cl, int64_t now)
 static int handle(tcc *cl, const tcw_msg *m)
 {
     int64_t now;
-    if (cl->udp) {
+    if (cl->udp && !cl->mcast) {
         switch (m->type) {
         case TCW_CHALLENGE:
             if (m->u.challenge.nonce != cl->nonce || cl->state == TCC_FAILED)
@@ -336,7 +377,7 @@ static int handle(tcc *cl, const tcw_msg *m)
     /* Sequence gaps: the daemon numbers the messages of one subscription / connection
      * contiguously. Over UDP, replies to an unconfirmed peer (CHALLENGE, ERROR full) come
      * from another counter and are left out. */
-    if (cl->udp && (cl->state != TCC_SUBSCRIBED || m->type == TCW_ERROR))
+    if (cl->udp && !cl->mcast && (cl->state != TCC_SUBSCRIBED || m->type == TCW_ERROR))
         return 1;
     if (!cl->have_seq) {
         cl->have_seq = 1;
@@ -477,6 +518,8 @@ int tcc_send_control(tcc *cl, const tcw_msg *msg, uint32_t *out_seq)
         return TCC_ERR_ARG;
     if (cl->state == TCC_FAILED)
         return cl->fail_err;
+    if (cl->mcast)
+        return TCC_ERR_ARG; /* the group is one-way */
     tcw_msg m = *msg;
     int rc = send_msg(cl, &m);
     if (rc == 0 && out_seq)
@@ -490,7 +533,7 @@ int tcc_set_options(tcc *cl, uint32_t options)
         return TCC_ERR_ARG;
     cl->options = options;
     if (cl->udp)
-        return 0;
+        return 0; /* UDP: sent with the next CONFIRM; multicast: the daemon decides */
     tcw_msg m;
     tcw_msg_init(&m, TCW_SUBSCRIBE, 0);
     m.u.subscribe.options = options;

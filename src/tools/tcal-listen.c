@@ -19,12 +19,14 @@
 static void usage(FILE *f)
 {
     fprintf(f,
-            "usage: tcal-listen (--unix PATH | --udp HOST[:PORT]) [options]\n"
+            "usage: tcal-listen (--unix PATH | --udp HOST[:PORT] | --multicast GROUP[:PORT]) [options]\n"
             "\n"
             "Connect to trackcald and print calibrated poses and status.\n"
             "\n"
             "  --unix PATH        the daemon's Unix socket\n"
             "  --udp HOST[:PORT]  subscribe over UDP (default port %d; [v6addr]:port)\n"
+            "  --multicast GROUP[:PORT]  join the daemon's multicast group (default port 3885)\n"
+            "  --iface ADDR       with --multicast: the local interface address to join on\n"
             "  --csv              one CSV row per pose (header first line) on stdout\n"
             "  --raw              ask for the raw (uncorrected) pose too\n"
             "  --count N          exit after N poses\n"
@@ -204,12 +206,12 @@ static int64_t mono_ms(void)
 
 int main(int argc, char **argv)
 {
-    const char *unix_path = NULL, *udp = NULL;
+    const char *unix_path = NULL, *udp = NULL, *mcast = NULL, *iface = NULL;
     int csv = 0, raw = 0, want_status = 0, reload = 0, set_level = -1;
     long count = 0, lease = 0;
     double timeout_s = 0;
     enum { O_UNIX = 256, O_UDP, O_CSV, O_RAW, O_COUNT, O_STATUS, O_TIMEOUT, O_LEASE, O_RELOAD,
-           O_SETLEVEL };
+           O_SETLEVEL, O_MCAST, O_IFACE };
     static const struct option longopts[] = {
         { "unix", required_argument, NULL, O_UNIX }, { "udp", required_argument, NULL, O_UDP },
         { "csv", no_argument, NULL, O_CSV }, { "raw", no_argument, NULL, O_RAW },
@@ -217,6 +219,7 @@ int main(int argc, char **argv)
         { "timeout", required_argument, NULL, O_TIMEOUT },
         { "lease", required_argument, NULL, O_LEASE }, { "reload", no_argument, NULL, O_RELOAD },
         { "set-level", required_argument, NULL, O_SETLEVEL },
+        { "multicast", required_argument, NULL, O_MCAST }, { "iface", required_argument, NULL, O_IFACE },
         { "help", no_argument, NULL, 'h' }, { NULL, 0, NULL, 0 }
     };
     int c;
@@ -225,6 +228,8 @@ int main(int argc, char **argv)
         switch (c) {
         case O_UNIX: unix_path = optarg; break;
         case O_UDP: udp = optarg; break;
+        case O_MCAST: mcast = optarg; break;
+        case O_IFACE: iface = optarg; break;
         case O_CSV: csv = 1; break;
         case O_RAW: raw = 1; break;
         case O_STATUS: want_status = 1; break;
@@ -261,9 +266,18 @@ int main(int argc, char **argv)
         default: usage(stderr); return EXIT_USAGE;
         }
     }
-    if (optind < argc || !unix_path == !udp) {
-        fprintf(stderr, "tcal-listen: give exactly one of --unix PATH or --udp HOST:PORT\n");
+    if (optind < argc || (!!unix_path + !!udp + !!mcast) != 1) {
+        fprintf(stderr, "tcal-listen: give exactly one of --unix PATH, --udp HOST:PORT or "
+                        "--multicast GROUP:PORT\n");
         usage(stderr);
+        return EXIT_USAGE;
+    }
+    if (mcast && (reload || set_level >= 0)) {
+        fprintf(stderr, "tcal-listen: the multicast group is receive-only: no control commands\n");
+        return EXIT_USAGE;
+    }
+    if (iface && !mcast) {
+        fprintf(stderr, "tcal-listen: --iface goes with --multicast\n");
         return EXIT_USAGE;
     }
     if (reload && set_level >= 0) {
@@ -281,14 +295,23 @@ int main(int argc, char **argv)
     } else {
         char host[256];
         uint16_t port;
-        if (parse_hostport(udp, host, sizeof host, &port) < 0) {
-            fprintf(stderr, "tcal-listen: --udp: expected HOST[:PORT], got '%s'\n", udp);
+        if (parse_hostport(udp ? udp : mcast, host, sizeof host, &port) < 0) {
+            fprintf(stderr, "tcal-listen: %s: expected HOST[:PORT], got '%s'\n",
+                    udp ? "--udp" : "--multicast", udp ? udp : mcast);
             return EXIT_USAGE;
         }
-        rc = tcc_open_udp(host, port, (uint32_t)lease, options, &cl);
+        if (udp) {
+            rc = tcc_open_udp(host, port, (uint32_t)lease, options, &cl);
+        } else {
+            if (!strchr(mcast, ':'))
+                port = TCW_DEFAULT_MCAST_PORT;
+            if (raw)
+                fprintf(stderr, "tcal-listen: --raw: the daemon's configuration decides raw on multicast\n");
+            rc = tcc_open_multicast(host, port, iface, &cl);
+        }
     }
     if (rc < 0) {
-        fprintf(stderr, "tcal-listen: %s: %s%s%s\n", unix_path ? unix_path : udp, tcc_strerror(rc),
+        fprintf(stderr, "tcal-listen: %s: %s%s%s\n", unix_path ? unix_path : udp ? udp : mcast, tcc_strerror(rc),
                 rc == TCC_ERR_SYS ? ": " : "", rc == TCC_ERR_SYS ? strerror(errno) : "");
         tcc_close(cl);
         return EXIT_FAIL;
