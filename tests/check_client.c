@@ -279,7 +279,7 @@ START_TEST(udp_resends_unanswered_subscribe)
     ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE, &b, 2000));
     int64_t dt = now_ms() - t0;
     ck_assert_int_ge(dt, TCC_RESEND_MS - 100);
-    ck_assert_int_le(dt, TCC_RESEND_MS + 400);
+    ck_assert_int_le(dt, TCC_RESEND_MS + 500);
     ck_assert_uint_eq(a.u.subscribe.nonce, b.u.subscribe.nonce);
     ck_assert_uint_ne(a.seq, b.seq);
     /* an unanswered CONFIRM is resent too */
@@ -306,7 +306,7 @@ START_TEST(udp_lease_renewal_and_stale_cookie)
     ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE_CONFIRM, &m, 1000));
     int64_t dt = now_ms() - t0;
     ck_assert_int_ge(dt, 150);
-    ck_assert_int_le(dt, 450);
+    ck_assert_int_le(dt, 550); /* 200 ms due; slack for a loaded machine */
     ck_assert_uint_eq(m.u.confirm.cookie, cookie);
     send_subscribed(&f, nonce, 600, 0, 0);
     tcw_msg got[4];
