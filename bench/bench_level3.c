@@ -84,7 +84,8 @@ typedef struct {
 } sample_set;
 
 typedef struct {
-    double us;        /* microseconds per sample */
+    double us;        /* microseconds per sample, median chunk */
+    double us_best;   /* the fastest chunk (least disturbed by other load) */
     double conv;      /* fraction converged */
     double steps;     /* mean steps */
     double agree;     /* fraction within AGREE_CELLS of the reference per axis */
@@ -107,7 +108,7 @@ static int cmp_double(const void *a, const void *b)
 typedef struct bench bench;
 typedef void (*loop_fn)(bench *b, int i0, int i1);
 
-static double time_median(bench *b, loop_fn loop, int n)
+static double time_median(bench *b, loop_fn loop, int n, double *out_best)
 {
     double t[CHUNKS];
     int len = n / CHUNKS;
@@ -118,6 +119,8 @@ static double time_median(bench *b, loop_fn loop, int n)
         t[c] = (now() - t0) * 1e6 / len;
     }
     qsort(t, CHUNKS, sizeof t[0], cmp_double);
+    if (out_best)
+        *out_best = t[0];
     return 0.5 * (t[CHUNKS / 2 - 1] + t[CHUNKS / 2]);
 }
 
@@ -128,8 +131,8 @@ struct bench {
     solver_fn fn;
     const tc_inverse_params *prm;
     double (*out_uvw)[3];
+    int *out_conv, *out_steps;
     double sink;
-    int conv, steps;
 };
 
 static void loop_eval_jac(bench *b, int i0, int i1)
@@ -155,8 +158,8 @@ static void loop_solver(bench *b, int i0, int i1)
     tc_inverse_result r;
     for (int i = i0; i < i1; i++) {
         b->fn(b->sp, b->ss->p[i], b->ss->u0[i], b->prm, &r);
-        b->conv += r.converged;
-        b->steps += r.steps;
+        b->out_conv[i] = r.converged;
+        b->out_steps[i] = r.steps;
         memcpy(b->out_uvw[i], r.uvw, sizeof r.uvw);
     }
 }
@@ -183,23 +186,20 @@ static run_stats run_solver(bench *b, const sample_set *ss, solver_fn fn,
     b->fn = fn;
     b->prm = prm;
     b->out_uvw = out_uvw;
-    b->conv = b->steps = 0;
     run_stats st = {0};
-    st.us = time_median(b, loop_solver, ss->n);
-    /* statistics over all samples (the warm-up chunk is counted twice in conv/steps) */
-    int len = ss->n / CHUNKS, n = len * CHUNKS, ok = 0, conv = 0;
+    st.us = time_median(b, loop_solver, ss->n, &st.us_best);
+    /* statistics over the timed samples (deterministic: the warm-up rewrote the same) */
+    int n = (ss->n / CHUNKS) * CHUNKS, ok = 0, conv = 0;
     long steps = 0;
     for (int i = 0; i < n; i++) {
-        tc_inverse_result r;
-        fn(b->sp, ss->p[i], ss->u0[i], prm, &r);
-        conv += r.converged;
-        steps += r.steps;
+        conv += b->out_conv[i];
+        steps += b->out_steps[i];
         double e = 0;
         int agree = 1;
         for (int a = 0; a < 3; a++) {
-            e = fmax(e, fabs(r.uvw[a] - ss->u[i][a]));
+            e = fmax(e, fabs(out_uvw[i][a] - ss->u[i][a]));
             if (ref_uvw)
-                agree &= fabs(r.uvw[a] - ref_uvw[i][a]) <= AGREE_CELLS;
+                agree &= fabs(out_uvw[i][a] - ref_uvw[i][a]) <= AGREE_CELLS;
         }
         st.maxerr = fmax(st.maxerr, e);
         ok += agree;
@@ -275,17 +275,26 @@ int main(int argc, char **argv)
     printf("bench_level3: 7x5x3 grid, spacing %.1f, warp 0.3 cell, %d folded cells, "
            "%d samples, start perturbation +-%.3g cell per axis\n", SPACING, folds, n, perturb);
 
-    bench b = {.sp = &sp, .corr = &corr, .quat = quat, .ss = &ss};
-    double tj = time_median(&b, loop_eval_jac, n), tv = time_median(&b, loop_eval, n);
-    printf("tricubic eval, 3 components: %.4f us with Jacobian, %.4f us value only\n", tj, tv);
+    int *conv = malloc(sizeof(int) * n), *steps = malloc(sizeof(int) * n);
+    if (!conv || !steps)
+        return 1;
+    bench b = {.sp = &sp, .corr = &corr, .quat = quat, .ss = &ss, .out_conv = conv,
+               .out_steps = steps};
+    double tjb, tvb, tlb;
+    double tj = time_median(&b, loop_eval_jac, n, &tjb), tv = time_median(&b, loop_eval, n, &tvb);
+    printf("times: median of %d chunks (best chunk)\n", CHUNKS);
+    printf("tricubic eval, 3 components: %.4f (%.4f) us with Jacobian, %.4f (%.4f) us value "
+           "only\n", tj, tjb, tv, tvb);
 
     tc_inverse_params prm = {TC_NEWTON_DEFAULT_STEPS, 1e-7, 1e-9 * SPACING, 0.01};
     run_stats nw = run_solver(&b, &ss, tc_inverse_newton, &prm, newton_uvw, NULL);
-    printf("newton (cap %d): %.4f us/sample, converged %.4f%%, mean steps %.2f, max error vs "
-           "truth %.2e cell\n", prm.max_steps, nw.us, 100 * nw.conv, nw.steps, nw.maxerr);
+    printf("newton (cap %d): %.4f (%.4f) us/sample, converged %.4f%%, mean steps %.2f, max "
+           "error vs truth %.2e cell\n", prm.max_steps, nw.us, nw.us_best, 100 * nw.conv,
+           nw.steps, nw.maxerr);
     b.prm = &prm;
-    printf("level 3 (newton + tricubic position + trilinear quaternion): %.4f us/sample\n",
-           time_median(&b, loop_level3, n));
+    double tl = time_median(&b, loop_level3, n, &tlb);
+    printf("level 3 (newton + tricubic position + trilinear quaternion): %.4f (%.4f) us/sample\n",
+           tl, tlb);
 
     int ns = simplex ? (n < 100000 ? n : 100000) : 0;
     sample_set sub = {ns, ss.u, ss.u0, ss.p};
@@ -299,8 +308,8 @@ int main(int argc, char **argv)
     for (size_t c = 0; c < sizeof caps / sizeof caps[0]; c++) {
         prm.max_steps = caps[c];
         run_stats st = run_solver(&b, &sub, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
-        printf("  cap %3d: %8.3f us/sample, agree %7.3f%%, converged %7.3f%%, mean steps %.1f\n",
-               caps[c], st.us, 100 * st.agree, 100 * st.conv, st.steps);
+        printf("  cap %3d: %7.3f (%7.3f) us/sample, agree %7.3f%%, converged %7.3f%%, mean steps "
+               "%.1f\n", caps[c], st.us, st.us_best, 100 * st.agree, 100 * st.conv, st.steps);
     }
     /* The smallest caps with >= 99% agreement and >= 99% converged, on a finer scan. */
     int nscan = ns < 20000 ? ns : 20000, best_agree = -1, best_conv = -1;
@@ -324,8 +333,9 @@ int main(int argc, char **argv)
             continue;
         prm.max_steps = cap;
         run_stats st = run_solver(&b, &sub, tc_inverse_simplex, &prm, simplex_uvw, newton_uvw);
-        printf("  cap %3d on %d samples: %.3f us/sample, agree %.3f%%, converged %.3f%%, mean "
-               "steps %.1f\n", cap, ns, st.us, 100 * st.agree, 100 * st.conv, st.steps);
+        printf("  cap %3d on %d samples: %.3f (%.3f) us/sample, agree %.3f%%, converged %.3f%%, "
+               "mean steps %.1f\n", cap, ns, st.us, st.us_best, 100 * st.agree, 100 * st.conv,
+               st.steps);
     }
 done:
     if (b.sink == 12345.678)
@@ -336,6 +346,8 @@ done:
     free(ss.u0);
     free(ss.p);
     free(newton_uvw);
+    free(conv);
+    free(steps);
     free(simplex_uvw);
     return 0;
 }
