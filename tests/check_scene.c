@@ -192,6 +192,18 @@ START_TEST(hostile_bytes)
 }
 END_TEST
 
+START_TEST(full_object_tensor)
+{
+    /* Nine numbers, the longest line (ASan found v[] one short here). */
+    tcp_scene *s = parse_ok("transmitter 30 -4 7 0 0 0\ngrid 7x5x3 spacing 4.1 origin 0 0 0\n"
+                            "object 1 2 3  4 5 6  0.5 0.25 0.125\n");
+    char *f = format_scene(s);
+    ck_assert_ptr_nonnull(strstr(f, "\nobject 1 2 3 4 5 6 0.5 0.25 0.125\n"));
+    free(f);
+    tcp_scene_destroy(s);
+}
+END_TEST
+
 START_TEST(load_from_file_and_missing)
 {
     char path[] = "/tmp/check_scene_XXXXXX";
@@ -356,6 +368,7 @@ static Suite *scene_suite(void)
     tcase_add_test(tc, format_round_trips);
     tcase_add_loop_test(tc, bad_input_gives_file_line_message, 0, (int)(sizeof bad_inputs / sizeof bad_inputs[0]));
     tcase_add_test(tc, hostile_bytes);
+    tcase_add_test(tc, full_object_tensor);
     tcase_add_test(tc, load_from_file_and_missing);
     tcase_add_test(tc, ideal_scene_reports_truth);
     tcase_add_test(tc, offset_is_a_known_transform);

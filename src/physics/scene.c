@@ -189,13 +189,15 @@ static int once(parse_ctx *pc, int *flag, const char *kw)
     return 0;
 }
 
-static int parse_line(parse_ctx *pc, tcp_scene *s, char **tok, int ntok, int *seen)
+/* Single-valued keywords without a have_ flag in the scene: seen[] catches repeats. */
+enum { S_GAIN, S_SKEW, S_SGAIN, S_SSKEW, S_NOISE, S_JITTER, S_OFFSET, S_QC, S_N };
+
+/* One line's words; tok[0] is the keyword. */
+static int parse_line(parse_ctx *pc, tcp_scene *s, char **tok, int ntok, int seen[S_N])
 {
     const char *kw = tok[0];
-    double v[8];
+    double v[SCENE_MAX_TOKENS]; /* nums() never reads more than ntok - 1 <= this */
     int rc;
-    /* seen[] guards single-valued keywords. */
-    enum { S_GAIN, S_SKEW, S_SGAIN, S_SSKEW, S_NOISE, S_JITTER, S_OFFSET, S_QC, S_N };
 
     if (strcmp(kw, "transmitter") == 0) {
         if ((rc = exact(pc, ntok, 7, "transmitter x y z rx ry rz")) || (rc = once(pc, &s->have_tx, kw)) ||
@@ -432,7 +434,7 @@ int tcp_scene_parse(const char *text, size_t len, const char *name, tcp_scene **
         return TC_ERR_NOMEM;
     scene_defaults(s);
     snprintf(s->name, sizeof s->name, "%s", pc.name);
-    int seen[16] = {0};
+    int seen[S_N] = {0};
     size_t pos = 0;
     int rc = 0;
     while (pos < len && rc == 0) {
