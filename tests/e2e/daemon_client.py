@@ -9,6 +9,8 @@ fails, so the shell tests stay short.
             [--expect-level L] [--max-jump IN] [--sensors N] [--min-dropped N]
   udp HOST PORT --seconds S [--min-poses N]
   udp-abuse HOST PORT
+  mcast GROUP PORT --seconds S [--min-poses N]   join a group and check what arrives
+  udp-lease HOST PORT --fill N    lease expiry without renewal; ERROR full beyond N subscribers
   hold PATH --seconds S          connect and never read
   notify PATH --seconds S --expect READY=1 [--expect ...]   (PATH may start with '@')
   free-port
@@ -340,6 +342,67 @@ def cmd_notify(a):
         fail("never received %s (got %r)" % (want, got))
 
 
+def cmd_udp_lease(a):
+    """A subscriber that never renews is dropped when its 1 s lease runs out; a full table
+    answers ERROR full to a verified peer."""
+    s = udp_sock(a.host, a.port)
+    cookie = subscribe(s, 42, lease=1000)
+    s.send(msg(T_CONFIRM, 2, struct.pack(">IIQQ", 1000, 0, 42, cookie)))
+    t0 = time.monotonic()
+    last_pose = None
+    while time.monotonic() - t0 < 2.5:
+        d, msgs = recv_msgs(s, 0.1)
+        for mtype, seq, payload in msgs:
+            if mtype == T_SUBSCRIBED:
+                lease = struct.unpack_from(">I", payload, 0)[0]
+                if lease != 1000:
+                    fail("lease %d granted for a 1000 ms request" % lease)
+            if mtype == T_POSE:
+                last_pose = time.monotonic() - t0
+    if last_pose is None:
+        fail("no poses at all")
+    if not 0.8 <= last_pose <= 1.4:
+        fail("last pose %.2f s after CONFIRM; the lease was 1 s" % last_pose)
+    # Fill the table (max_subscribers must be a.fill), then one more is refused.
+    socks = []
+    for i in range(a.fill):
+        t = udp_sock(a.host, a.port)
+        c = subscribe(t, 100 + i)
+        t.send(msg(T_CONFIRM, 2, struct.pack(">IIQQ", 3000, 0, 100 + i, c)))
+        socks.append(t)
+    extra = udp_sock(a.host, a.port)
+    c = subscribe(extra, 7)
+    extra.send(msg(T_CONFIRM, 2, struct.pack(">IIQQ", 3000, 0, 7, c)))
+    deadline = time.monotonic() + 1.0
+    refused = False
+    while time.monotonic() < deadline and not refused:
+        d, msgs = recv_msgs(extra, 0.2)
+        for mtype, seq, payload in msgs:
+            if mtype == T_ERROR and struct.unpack_from(">H", payload, 0)[0] == 3:
+                refused = True
+            elif mtype in (T_POSE, T_SUBSCRIBED):
+                fail("subscriber beyond max_subscribers accepted")
+    if not refused:
+        fail("no ERROR full for a subscriber beyond the cap")
+    print(json.dumps(dict(last_pose_s=round(last_pose, 3), refused_beyond=a.fill)))
+
+
+def cmd_mcast(a):
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    s.bind((a.group, a.port))
+    mreq = struct.pack("4s4s", socket.inet_aton(a.group), socket.inet_aton("0.0.0.0"))
+    s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
+    print("ready", flush=True)
+    st = Stats()
+    end = time.monotonic() + a.seconds
+    while time.monotonic() < end:
+        d, msgs = recv_msgs(s, 0.2)
+        for mtype, seq, payload in msgs:
+            st.add(mtype, seq, payload, time.monotonic())
+    report(st, a)
+
+
 def cmd_free_port(a):
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
@@ -376,10 +439,24 @@ def main():
     p.add_argument("path")
     p.add_argument("--seconds", type=float, default=5)
     p.add_argument("--expect", action="append", default=[])
+    p = sub.add_parser("mcast")
+    p.add_argument("group")
+    p.add_argument("port", type=int)
+    p.add_argument("--seconds", type=float, default=1.0)
+    p.add_argument("--min-poses", type=int, default=1)
+    p.add_argument("--expect-calib")
+    p.add_argument("--expect-level", type=int)
+    p.add_argument("--max-gap-ms", type=int, default=0)
+    p.add_argument("--min-dropped", type=int, default=0)
+    p.add_argument("--no-gaps", action="store_true")
+    p = sub.add_parser("udp-lease")
+    p.add_argument("host")
+    p.add_argument("port", type=int)
+    p.add_argument("--fill", type=int, default=2)
     sub.add_parser("free-port")
     a = ap.parse_args()
     {"unix": cmd_unix, "udp": cmd_udp, "udp-abuse": cmd_udp_abuse, "hold": cmd_hold,
-     "notify": cmd_notify, "free-port": cmd_free_port}[a.cmd](a)
+     "notify": cmd_notify, "free-port": cmd_free_port, "udp-lease": cmd_udp_lease, "mcast": cmd_mcast}[a.cmd](a)
 
 
 if __name__ == "__main__":

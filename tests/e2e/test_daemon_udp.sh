@@ -15,6 +15,35 @@ if [ -x "$BIN/tcal-listen" ]; then
     "$BIN/tcal-listen" --udp "127.0.0.1:$PORT" --count 20 --timeout 5 >/dev/null || fail "tcal-listen over UDP"
 fi
 grep -q "udp subscriber 127.0.0.1:[0-9]* added" "$WORK/daemon.log" || fail "no subscribe log line"
+stop_daemon
+
+# Leases and the subscriber cap, on a daemon with room for 2.
+cat >"$WORK/cap.conf" <<CONF
+[unix]
+socket = none
+[udp]
+listen = 127.0.0.1:$PORT
+max_subscribers = 2
+CONF
+"$BIN/trackcald" --config "$WORK/cap.conf" --device sim:clean,rate=50 2>>"$WORK/daemon.log" &
+DAEMON_PID=$!
+for _ in $(seq 100); do [ "$(grep -c 'notice: started' "$WORK/daemon.log")" -ge 2 ] && break; sleep 0.05; done
+out=$($PY udp-lease 127.0.0.1 "$PORT" --fill 2) || fail "lease/cap: $out"
+echo "lease/cap: $out"
+grep -q "lease expired" "$WORK/daemon.log" || fail "no lease-expired log line"
 grep -q "udp subscriber 127.0.0.1:[0-9]* left" "$WORK/daemon.log" || fail "no unsubscribe log line"
 stop_daemon
+
+# Multicast output (needs a route for 224.0.0.0/4, e.g. a default route; skipped without one).
+if ip route get 239.255.42.1 >/dev/null 2>&1; then
+    MPORT=$($PY free-port)
+    printf '[unix]\nsocket = none\n[udp]\nlisten = none\nmulticast = 239.255.42.1:%s\n' "$MPORT" >"$WORK/mc.conf"
+    "$BIN/trackcald" --config "$WORK/mc.conf" --device sim:clean,rate=50 2>>"$WORK/daemon.log" &
+    DAEMON_PID=$!
+    out=$($PY mcast 239.255.42.1 "$MPORT" --seconds 1.5 --min-poses 30 --no-gaps | tail -n 1) || fail "multicast: $out"
+    echo "multicast: $out"
+    stop_daemon
+else
+    echo "multicast part skipped: no route to 239.255.42.1"
+fi
 echo "PASS"

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# trackcald against the Fastrak emulator on a pty: start-up + streaming of 2 stations through a
+# calibration; 1 % byte corruption -> bad records dropped and counted, none published;
+# unplug/replug -> resumes.
+. "$(dirname "$0")/daemon_lib.sh"
+"$BIN/tcal-sim" serve --help 2>&1 | grep -q -- "--link" || fail "tcal-sim serve not available"
+"$BIN/tcal-sim" grid clean --samples 5 -o "$WORK/g.csv"
+"$BIN/tcal-build" -q "$WORK/g.csv" -o "$WORK/c.tcal"
+id=$("$BIN/tcal-build" --info "$WORK/c.tcal" | awk '$1 == "id" {print $2}')
+LINK=$WORK/fastrak
+CTL=$WORK/ctl.sock
+"$BIN/tcal-sim" serve clean --protocol fastrak --sensors 2 --link "$LINK" --control "$CTL" --corrupt 0.01 \
+    >"$WORK/serve.out" 2>"$WORK/serve.err" &
+EXTRA_PIDS=$!
+for _ in $(seq 100); do [ -L "$LINK" ] && [ -S "$CTL" ] && break; sleep 0.05; done
+[ -L "$LINK" ] || fail "emulator did not create $LINK: $(cat "$WORK/serve.err")"
+
+SOCK=$WORK/t.sock
+start_daemon --device "fastrak:$LINK,stations=2,fast" --calibration "$WORK/c.tcal" --level 2 \
+    --unix "$SOCK" --udp none --watchdog 0.5
+wait_for_socket "$SOCK"
+wait_for_log "fastrak .*: streaming: streaming" 10
+out=$($PY unix "$SOCK" --seconds 2 --min-poses 100 --sensors 2 --max-jump 2.5 --min-dropped 1 \
+      --expect-calib "$id" --expect-level 2) || fail "corrupted stream: $out"
+echo "1% corruption: $out"
+
+python3 -c "
+import socket, sys
+s = socket.socket(socket.AF_UNIX); s.connect(sys.argv[1]); s.sendall(b'unplug 1\n')
+s.settimeout(2); sys.exit(0 if s.recv(100).startswith(b'ok') else 'emulator refused')" "$CTL"
+wait_for_log "hang-up" 5
+wait_for_log "streaming again after" 10
+out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 20 --sensors 2 --max-jump 2.5) || fail "after replug: $out"
+echo "after unplug/replug: $out"
+stop_daemon
+echo "PASS"
