@@ -345,7 +345,14 @@ int main(int argc, char **argv)
         }
         int64_t now = mono_ms();
         if (now >= deadline) {
-            fprintf(stderr, "tcal-listen: timeout after %g s (%ld poses)\n", timeout_s, poses);
+            static const char *const why[] = {
+                [TCC_SUBSCRIBING] = ": no CHALLENGE came back (daemon not listening on UDP there, "
+                                    "or this network not allowed?)",
+                [TCC_CONFIRMING] = ": the daemon did not confirm the subscription",
+            };
+            int stt = tcc_state(cl);
+            fprintf(stderr, "tcal-listen: timeout after %g s (%ld poses)%s\n", timeout_s, poses,
+                    (stt == TCC_SUBSCRIBING || stt == TCC_CONFIRMING) ? why[stt] : "");
             exit_code = (count || want_status || control || poses == 0) ? EXIT_FAIL : 0;
             break;
         }
