@@ -237,8 +237,12 @@ static int parse_args(int argc, char **argv, int is_grid, sim_args *a)
             fputs(usage_text, stdout);
             return -1;
         case ':':
+            if (optopt > 0 && optopt < 256)
+                return usage_error("option '-%c' needs a value", optopt);
             return usage_error("option '%s' needs a value", argv[optind - 1]);
         default:
+            if (optopt > 0 && optopt < 256) /* a short option; argv may hold several */
+                return usage_error("unknown option '-%c' for '%s'", optopt, argv[0]);
             return usage_error("unknown option '%s' for '%s'", argv[optind - 1], argv[0]);
         }
     }
