@@ -680,6 +680,21 @@ START_TEST(test_no_shell_outside)
     REQ_INT(region, ==, TC_REGION_GRID);
     for (int t = 0; t < m.ntets; t++)
         REQ_INT(m.tflags[t] & TC_TET_SHELL, ==, 0);
+    /* Within the tolerance outside each outer face the lookup still answers, like the
+     * brute-force search (the index box must be padded); well beyond it, nothing. */
+    const double lo[3] = {10, -5, 2}, hi[3] = {10 + 6 * 4.1, -5 + 4 * 4.1, 2 + 2 * 4.1};
+    for (int a = 0; a < 3; a++)
+        for (int side = 0; side < 2; side++) {
+            double x[3] = {lo[0] + 0.37 * (hi[0] - lo[0]), lo[1] + 0.61 * (hi[1] - lo[1]),
+                           lo[2] + 0.29 * (hi[2] - lo[2])};
+            double out = side ? 1 : -1, edge = side ? hi[a] : lo[a], w[4], wb[4];
+            x[a] = edge + out * 0.2 * TC_TET_TOL * 4.1;
+            int t = tc_tetmesh_locate(&m, tc_v3(x[0], x[1], x[2]), TC_TET_TOL, w);
+            REQ_INT(t, >=, 0);
+            REQ_INT(t, ==, brute_locate(&m, tc_v3(x[0], x[1], x[2]), TC_TET_TOL, wb));
+            x[a] = edge + out * 10 * TC_TET_TOL * 4.1;
+            REQ_INT(tc_tetmesh_locate(&m, tc_v3(x[0], x[1], x[2]), TC_TET_TOL, w), ==, -1);
+        }
     tc_tetmesh_fini(&m);
     grid_free(&g);
 }
