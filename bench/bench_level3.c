@@ -3,10 +3,11 @@
  * the bounded simplex at several step caps, and how often the simplex agrees with Newton.
  *
  *   bench_level3 [--samples N] [--perturb CELLS] [--seed S] [--no-simplex]
- *                [--simplex-ptol CELLS] [--simplex-rtol CELLS]
+ *                [--newton-ptol CELLS] [--simplex-ptol CELLS] [--simplex-rtol CELLS]
  *
- * The solvers' stopping test uses the pipeline defaults, ptol 1e-7 cell and rtol 1e-9 cell
- * (times the 4.1 spacing); --simplex-ptol/--simplex-rtol change them for the simplex only.
+ * The solvers' stopping test uses the defaults documented in core/inverse.h, ptol 1e-7 cell
+ * and rtol 1e-9 cell (times the 4.1 spacing), margin 0.01 cell; the options change ptol for
+ * Newton, ptol and rtol for the simplex.
  * Samples: u uniform in the grid's parameter box, p = s(u), start = u + uniform(-d, d) per
  * axis (d = --perturb, default 0.05 cell: typical of level 2's error). Each timed loop runs
  * one untimed warm-up chunk first; times are medians over 10 chunks (the machine may be
@@ -215,12 +216,14 @@ int main(int argc, char **argv)
     int n = 200000;
     double perturb = 0.05;
     int simplex = 1;
-    double sptol = 1e-7, srtol = 1e-9;
+    double sptol = 1e-7, srtol = 1e-9, nptol = 1e-7;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--samples") && i + 1 < argc)
             n = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--perturb") && i + 1 < argc)
             perturb = atof(argv[++i]);
+        else if (!strcmp(argv[i], "--newton-ptol") && i + 1 < argc)
+            nptol = atof(argv[++i]);
         else if (!strcmp(argv[i], "--simplex-ptol") && i + 1 < argc)
             sptol = atof(argv[++i]);
         else if (!strcmp(argv[i], "--simplex-rtol") && i + 1 < argc)
@@ -231,7 +234,7 @@ int main(int argc, char **argv)
             rng = strtoull(argv[++i], NULL, 0);
         else {
             fprintf(stderr, "usage: %s [--samples N] [--perturb CELLS] [--seed S] [--no-simplex] "
-                            "[--simplex-ptol CELLS] [--simplex-rtol CELLS]\n", argv[0]);
+                            "[--newton-ptol CELLS] [--simplex-ptol CELLS] [--simplex-rtol CELLS]\n", argv[0]);
             return 2;
         }
     }
@@ -286,10 +289,10 @@ int main(int argc, char **argv)
     printf("tricubic eval, 3 components: %.4f (%.4f) us with Jacobian, %.4f (%.4f) us value "
            "only\n", tj, tjb, tv, tvb);
 
-    tc_inverse_params prm = {TC_NEWTON_DEFAULT_STEPS, 1e-7, 1e-9 * SPACING, 0.01};
+    tc_inverse_params prm = {TC_NEWTON_DEFAULT_STEPS, nptol, 1e-9 * SPACING, 0.01};
     run_stats nw = run_solver(&b, &ss, tc_inverse_newton, &prm, newton_uvw, NULL);
-    printf("newton (cap %d): %.4f (%.4f) us/sample, converged %.4f%%, mean steps %.2f, max "
-           "error vs truth %.2e cell\n", prm.max_steps, nw.us, nw.us_best, 100 * nw.conv,
+    printf("newton (cap %d, ptol %.0e cell): %.4f (%.4f) us/sample, converged %.4f%%, mean steps %.2f, max "
+           "error vs truth %.2e cell\n", prm.max_steps, prm.ptol, nw.us, nw.us_best, 100 * nw.conv,
            nw.steps, nw.maxerr);
     b.prm = &prm;
     double tl = time_median(&b, loop_level3, n, &tlb);

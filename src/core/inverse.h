@@ -14,7 +14,10 @@ typedef struct {
 } tc_inverse_result;
 
 /* Stopping test: parameter step < ptol (cells) and residual < rtol (position units), or the
- * residual < rtol * 1e-3. Defaults used by the pipeline: ptol 1e-7, rtol 1e-9 x cell size. */
+ * residual < rtol * 1e-3. Newton: ptol 1e-7 (or less), rtol 1e-9 x cell size; it meets that
+ * in ~3 steps from 0.05 cell. The simplex needs ~110 steps for those values; with ptol 1e-5
+ * and rtol 1e-5 x cell it stops after ~57 and still agrees with Newton to 1e-4 cell
+ * (bench/bench_level3). */
 typedef struct {
     int max_steps;
     double ptol;
