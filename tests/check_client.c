@@ -811,6 +811,68 @@ START_TEST(tcal_listen_status_and_timeout)
 }
 END_TEST
 
+/* --set-level: the command goes out once HELLO is in, ACK + STATUS make it exit 0,
+ * an ERROR about it makes it exit 1. */
+START_TEST(tcal_listen_control)
+{
+    int lfd = fake_unix_listen();
+    char bin[512];
+    snprintf(bin, sizeof bin, "%s/tcal-listen", TRACKCAL_BIN_DIR);
+    for (int refuse = 0; refuse < 2; refuse++) {
+        char *argv[] = { bin, "--unix", g_path, "--set-level", "2", "--timeout", "5", NULL };
+        int out;
+        pid_t pid = spawn_listen(argv, &out);
+        int sfd = accept_within(lfd, 3000);
+        uint8_t buf[2048];
+        size_t n = hello_status_poses(buf, sizeof buf, 0, 0);
+        ck_assert_int_eq(write(sfd, buf, n), (ssize_t)n);
+        tcw_msg req;
+        /* fresh reassembly state per connection */
+        static tcw_stream st;
+        tcw_stream_init(&st);
+        int64_t end = now_ms() + 3000;
+        int rc = 0;
+        while (rc != 1 && now_ms() < end) {
+            struct pollfd pfd = { .fd = sfd, .events = POLLIN };
+            if (poll(&pfd, 1, 50) == 1) {
+                size_t space;
+                uint8_t *dst = tcw_stream_space(&st, &space);
+                ssize_t r = read(sfd, dst, space);
+                ck_assert_int_gt(r, 0);
+                tcw_stream_commit(&st, (size_t)r);
+            }
+            rc = tcw_stream_next(&st, &req);
+        }
+        ck_assert_int_eq(rc, 1);
+        ck_assert_uint_eq(req.type, TCW_SET_LEVEL);
+        ck_assert_uint_eq(req.u.set_level.level, 2);
+        tcw_msg rep[2];
+        if (refuse) {
+            tcw_msg_init(&rep[0], TCW_ERROR, 3);
+            rep[0].u.error.code = TCW_E_UNSUPPORTED;
+            rep[0].u.error.about_type = TCW_SET_LEVEL;
+            rep[0].u.error.about_seq = req.seq;
+            snprintf(rep[0].u.error.text, sizeof rep[0].u.error.text, "no level 2 here");
+        } else {
+            tcw_msg_init(&rep[0], TCW_ACK, 3);
+            rep[0].u.ack.about_type = TCW_SET_LEVEL;
+            rep[0].u.ack.about_seq = req.seq;
+        }
+        rep[1] = make_status(4);
+        n = pack(buf, sizeof buf, rep, refuse ? 1 : 2);
+        ck_assert_int_eq(write(sfd, buf, n), (ssize_t)n);
+        char text[4096];
+        read_all(out, text, sizeof text, 3000);
+        ck_assert_int_eq(wait_exit(pid, 3000), refuse ? 1 : 0);
+        if (!refuse)
+            ck_assert_msg(strstr(text, "ok: SET_LEVEL") && strstr(text, "fake-cal"), "output: %s", text);
+        close(out);
+        close(sfd);
+    }
+    fake_unix_cleanup(lfd);
+}
+END_TEST
+
 static Suite *client_suite(void)
 {
     Suite *s = suite_create("client");
@@ -826,6 +888,7 @@ static Suite *client_suite(void)
     tcase_add_test(tc, tcal_listen_unix_csv);
     tcase_add_test(tc, tcal_listen_udp_raw_csv);
     tcase_add_test(tc, tcal_listen_status_and_timeout);
+    tcase_add_test(tc, tcal_listen_control);
     suite_add_tcase(s, tc);
     return s;
 }
