@@ -83,9 +83,12 @@ static void on_frame(void *ctx, const tcd_record *recs, size_t n, int64_t t_mono
         p->t_device_us = 0;
         p->t_mono_ns = t_mono_ns;
         p->t_real_ns = t_real_ns;
-        /* Never publish what the decoder would reject (the lexer checked, the calibration might not). */
-        if (!tc_v3_finite(p->pose.p) || fabs(tc_q_norm(p->pose.q) - 1.0) > TCW_QUAT_TOL)
+        /* Never publish what a decoder would reject (the lexer checked, the calibration might
+         * not); a raw pose that fails the check is left out rather than losing the frame. */
+        if (!tc_v3_finite(p->pose.p) || !(fabs(tc_q_norm(p->pose.q) - 1.0) <= TCW_QUAT_TOL))
             continue;
+        if (!tc_v3_finite(p->raw.p) || !(fabs(tc_q_norm(p->raw.q) - 1.0) <= TCW_QUAT_TOL))
+            p->flags &= (uint16_t)~TCW_PF_RAW;
         np++;
     }
     if (np == 0)

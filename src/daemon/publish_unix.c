@@ -216,7 +216,7 @@ int tcd_unixpub_pollfds(tcd_unixpub *pub, struct pollfd *pfd, int max)
     int n = 0;
     if (max < 1)
         return 0;
-    pfd[n].fd = pub->nclients < pub->max_clients ? pub->lfd : -1;
+    pfd[n].fd = pub->lfd;
     pfd[n].events = POLLIN;
     pfd[n].revents = 0;
     n++;
@@ -229,14 +229,34 @@ int tcd_unixpub_pollfds(tcd_unixpub *pub, struct pollfd *pfd, int max)
     return n;
 }
 
+/* Tell a client beyond max_clients why it is refused, then hang up (never blocks: the
+ * ERROR fits any fresh socket buffer). */
+static void refuse(int fd)
+{
+    uint8_t buf[TCW_HEADER_LEN + TCW_ERROR_MIN + 1 + TCW_TEXT_STR_MAX];
+    tcw_msg m;
+    tcw_msg_init(&m, TCW_ERROR, 0);
+    m.u.error.code = TCW_E_FULL;
+    snprintf(m.u.error.text, sizeof m.u.error.text, "too many clients");
+    size_t len;
+    if (tcw_encode(&m, buf, sizeof buf, &len) == TCW_OK && send(fd, buf, len, MSG_NOSIGNAL | MSG_DONTWAIT) < 0)
+        tcd_debug("refusing a client: %s", strerror(errno));
+    close(fd);
+}
+
 static void accept_clients(tcd_unixpub *pub, int64_t now_ns)
 {
-    while (pub->nclients < pub->max_clients) {
+    for (int budget = 0; budget < 16; budget++) {
         int fd = accept4(pub->lfd, NULL, NULL, SOCK_CLOEXEC | SOCK_NONBLOCK);
         if (fd < 0) {
             if (errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)
                 tcd_warn("accept on %s: %s", pub->path, strerror(errno));
             return;
+        }
+        if (pub->nclients == pub->max_clients) {
+            tcd_info("refused a client: %d clients connected (max_clients)", pub->nclients);
+            refuse(fd);
+            continue;
         }
         uclient *c = calloc(1, sizeof *c);
         uint8_t *out = malloc(pub->bufsize);

@@ -12,6 +12,7 @@ fails, so the shell tests stay short.
   mcast GROUP PORT --seconds S [--min-poses N]   join a group and check what arrives
   udp-lease HOST PORT --fill N    lease expiry without renewal; ERROR full beyond N subscribers
   hold PATH --seconds S          connect and never read
+  refused PATH                   expect ERROR full and a hang-up (client table full)
   notify PATH --seconds S --expect READY=1 [--expect ...]   (PATH may start with '@')
   free-port
 """
@@ -403,6 +404,22 @@ def cmd_mcast(a):
     report(st, a)
 
 
+def cmd_refused(a):
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(a.path)
+    s.settimeout(2.0)
+    buf = b""
+    while True:
+        d = s.recv(4096)
+        if not d:
+            break
+        buf += d
+    msgs, rest = split_messages(buf)
+    if [m[0] for m in msgs] != [T_ERROR] or struct.unpack_from(">H", msgs[0][2], 0)[0] != 3:
+        fail("expected exactly ERROR full then EOF, got %r" % ([hex(m[0]) for m in msgs],))
+    print(json.dumps(dict(refused=True)))
+
+
 def cmd_free_port(a):
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
@@ -439,6 +456,8 @@ def main():
     p.add_argument("path")
     p.add_argument("--seconds", type=float, default=5)
     p.add_argument("--expect", action="append", default=[])
+    p = sub.add_parser("refused")
+    p.add_argument("path")
     p = sub.add_parser("mcast")
     p.add_argument("group")
     p.add_argument("port", type=int)
@@ -456,7 +475,7 @@ def main():
     sub.add_parser("free-port")
     a = ap.parse_args()
     {"unix": cmd_unix, "udp": cmd_udp, "udp-abuse": cmd_udp_abuse, "hold": cmd_hold,
-     "notify": cmd_notify, "free-port": cmd_free_port, "udp-lease": cmd_udp_lease, "mcast": cmd_mcast}[a.cmd](a)
+     "notify": cmd_notify, "free-port": cmd_free_port, "udp-lease": cmd_udp_lease, "mcast": cmd_mcast, "refused": cmd_refused}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -25,4 +25,19 @@ EXTRA_PIDS=""
 cat "$WORK/hold.out"
 grep -q "disconnected: not reading (lost [1-9]" "$WORK/daemon.log" || fail "no disconnect log line for the stalled client"
 stop_daemon
+
+# The client table is bounded: with max_clients = 1 a second client gets ERROR full and EOF,
+# and the first one keeps streaming.
+sed -i 's/^client_timeout = 1$/client_timeout = 1\nmax_clients = 1/' "$WORK/slow.conf"
+"$BIN/trackcald" --config "$WORK/slow.conf" --device sim:clean,rate=100 2>>"$WORK/daemon.log" &
+DAEMON_PID=$!
+wait_for_socket "$SOCK"
+$PY unix "$SOCK" --seconds 1.5 --min-poses 100 --no-gaps >"$WORK/first.out" 2>&1 &
+EXTRA_PIDS=$!
+sleep 0.3
+$PY refused "$SOCK" || fail "second client not refused"
+wait "$EXTRA_PIDS" || fail "first client disturbed: $(cat "$WORK/first.out")"
+EXTRA_PIDS=""
+grep -q "refused a client" "$WORK/daemon.log" || fail "no log line for the refused client"
+stop_daemon
 echo "PASS"
