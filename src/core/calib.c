@@ -7,6 +7,11 @@
 #include <stdlib.h>
 #include <string.h>
 
+/* Level-3 roots are searched this far outside the parameter box (cells)... */
+#define TC_SOLVE_MARGIN 0.25
+/* ...and used, with the edge cells' polynomials extrapolated, this far out. */
+#define TC_EXTRAPOLATE 0.1
+
 const char *tc_strerror(int status)
 {
     switch (status) {
@@ -399,7 +404,7 @@ int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose
     tc_inverse_params prm = {opt->max_steps > 0 ? opt->max_steps
                              : opt->solver == TC_SOLVER_SIMPLEX ? TC_SIMPLEX_DEFAULT_STEPS
                                                                 : TC_NEWTON_DEFAULT_STEPS,
-                             1e-9, 1e-9 * c->cell, 1e-6};
+                             1e-9, 1e-9 * c->cell, TC_SOLVE_MARGIN};
     tc_inverse_result ir;
     if (opt->solver == TC_SOLVER_SIMPLEX)
         tc_inverse_simplex(&c->fwd, p1, u0, &prm, &ir);
@@ -412,21 +417,26 @@ int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose
         res->flags |= TC_FLAG_NOT_CONVERGED;
         return TC_OK;
     }
+    /* The tet mesh and the spline bound slightly different volumes, so a sample level 2 puts
+     * in the grid may have its root just outside the parameter box: the edge cells'
+     * polynomials extrapolate well that close; farther out, level 2 stands. */
     for (int a = 0; a < 3; a++)
-        if (ir.uvw[a] < -prm.margin || ir.uvw[a] > c->dim[a] - 1 + prm.margin) {
-            res->flags |= TC_FLAG_FALLBACK; /* root outside the modelled box */
+        if (ir.uvw[a] < -TC_EXTRAPOLATE || ir.uvw[a] > c->dim[a] - 1 + TC_EXTRAPOLATE) {
+            res->flags |= TC_FLAG_FALLBACK;
             return TC_OK;
         }
-    double u[3];
-    for (int a = 0; a < 3; a++)
-        u[a] = fmin(fmax(ir.uvw[a], 0.0), c->dim[a] - 1.0);
+    double u[3], uc[3];
+    for (int a = 0; a < 3; a++) {
+        u[a] = ir.uvw[a];
+        uc[a] = fmin(fmax(ir.uvw[a], 0.0), c->dim[a] - 1.0);
+    }
     double v[4];
     switch (c->opt.pos_interp) {
     case TC_POS_AFFINE:
         res->pose.p = affine_apply(c->Tinv, tc_v3(u[0], u[1], u[2]));
         break;
     case TC_POS_TRILINEAR_ERR:
-        tc_trilinear_eval(c->dim, 3, (const double *)c->err, u, v);
+        tc_trilinear_eval(c->dim, 3, (const double *)c->err, uc, v);
         res->pose.p = tc_v3_add(p1, tc_v3(v[0], v[1], v[2]));
         break;
     default:
@@ -436,7 +446,7 @@ int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose
     }
     if (c->has_ori) {
         if (c->opt.ori_interp == TC_ORI_TRILINEAR)
-            tc_trilinear_eval(c->dim, 4, (const double *)c->qerr, u, v);
+            tc_trilinear_eval(c->dim, 4, (const double *)c->qerr, uc, v);
         else
             tc_tricubic_eval(&c->cq, u, v, NULL);
         res->pose.q = tc_q_normalize(tc_q_mul(quat_from_vals(v), q1));
