@@ -3,7 +3,8 @@
 # start-up + streaming of 2 birds; 1 % byte corruption -> corrupt records dropped and counted,
 # none published (the Flock has no checksum: the lexer's structure checks plus the daemon's
 # default 2 in jump limit must catch every flipped bit that moves a sensor farther than that); a second daemon on the same port fails clearly; stall -> watchdog -> reopen
-# -> streaming again; unplug/replug through the --link symlink -> resumes.
+# -> streaming again; unplug/replug through the --link symlink -> resumes; the real (slow)
+# start-up does not block the loop.
 . "$(dirname "$0")/daemon_lib.sh"
 "$BIN/tcal-sim" serve --help 2>&1 | grep -q -- "--link" || fail "tcal-sim serve not available"
 LINK=$WORK/flock
@@ -51,5 +52,13 @@ out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 40 --sensors 2 --max-jump 2.5) 
 echo "after unplug/replug: $out"
 # Each transition logged once: retries during the unplug are not repeated at warning level.
 [ "$(grep -c 'warning: .*cannot open' "$WORK/daemon.log")" -le 1 ] || fail "reopen retries logged repeatedly"
+stop_daemon
+
+# With the real start-up timing (seconds of waits) the loop keeps serving: a client connecting
+# during the start-up gets HELLO and STATUS "starting" at once.
+start_daemon --device "flock:$LINK,sensors=2" --unix "$SOCK" --udp none
+wait_for_socket "$SOCK"
+out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 0) || fail "during start-up: $out"
+echo "$out" | grep -q '"states": \[0\]' || fail "expected state starting during start-up: $out"
 stop_daemon
 echo "PASS"
