@@ -1,0 +1,144 @@
+#!/bin/bash
+# Offline tools end to end: tcal-build -> --info -> tcal-eval -> tcal-apply on a generated
+# warped grid. Level 0 passes poses through; other columns pass through untouched (quoted
+# ones too); -o replaces the output atomically (complete file, new inode, no temp files
+# left); stdin/stdout and -i/-o agree; --help exits 0; unknown options exit 2.
+set -u
+BIN=${TCAL_BIN:?TCAL_BIN must name the build bin directory}
+SRC=${TCAL_SRC:-$(cd "$(dirname "$0")/../.." && pwd)}
+GEN="$SRC/tests/e2e/gen_warped_grid.py"
+T=$(mktemp -d /tmp/tcal-e2e-tools.XXXXXX)
+trap 'rm -rf "$T"' EXIT
+fails=0
+fail() { echo "FAIL: $*" >&2; fails=$((fails + 1)); }
+ok() { echo "ok: $*"; }
+
+python3 "$GEN" --dims 7 5 3 --grid "$T/grid.csv" --test "$T/test.csv" --n 60 --seed 3 || { echo "generator failed"; exit 1; }
+python3 "$GEN" --dims 7 5 3 --samples "$T/samples.csv" --n 80 --seed 4 || exit 1
+
+# ---- build ----
+out=$("$BIN/tcal-build" "$T/grid.csv" -o "$T/cal.tcal" 2>"$T/err"); rc=$?
+[ $rc -eq 0 ] || fail "tcal-build exit $rc: $(cat "$T/err")"
+[ -s "$T/cal.tcal" ] || fail "no blob written"
+grep -q "7x5x3 points, with orientation" <<<"$out" || fail "build summary lacks the grid: $out"
+grep -q "^wrote .*cal.tcal" <<<"$out" || fail "build summary lacks 'wrote'"
+[ -s "$T/err" ] && fail "build printed to stderr: $(cat "$T/err")"
+leftover=$(find "$T" -name '*.tmp*')
+[ -z "$leftover" ] || fail "temporary files left: $leftover"
+ok build
+# quiet prints nothing
+out=$("$BIN/tcal-build" -q "$T/grid.csv" -o "$T/cal2.tcal" 2>&1) || fail "tcal-build -q failed"
+[ -z "$out" ] || fail "tcal-build -q printed: $out"
+
+# ---- info: the id is the blob's CRC-32 (computed by python's zlib) ----
+info=$("$BIN/tcal-build" --info "$T/cal.tcal") || fail "--info failed"
+crc=$(python3 -c 'import sys, zlib; b = open(sys.argv[1], "rb").read(); print("%08x" % (zlib.crc32(b[:-4]) & 0xffffffff))' "$T/cal.tcal")
+grep -q "^id  *$crc\$" <<<"$info" || fail "info id is not the CRC $crc: $info"
+grep -q "^grid  *7x5x3 (105 points), with orientation" <<<"$info" || fail "info grid line: $info"
+grep -q "^units  *in\$" <<<"$info" || fail "info units: $info"
+grep -q "^source  *grid.csv" <<<"$info" || fail "info source: $info"
+ok info
+
+# ---- eval: text and JSON; the levels improve on this smooth warp ----
+"$BIN/tcal-eval" "$T/cal.tcal" "$T/test.csv" >"$T/eval.txt" || fail "tcal-eval failed"
+grep -q "60 test points" "$T/eval.txt" || fail "eval text: $(cat "$T/eval.txt")"
+"$BIN/tcal-eval" --json "$T/cal.tcal" "$T/test.csv" >"$T/eval.json" || fail "tcal-eval --json failed"
+python3 - "$T/eval.json" "$crc" <<'EOF' || fail "eval JSON"
+import json, sys
+ev = json.load(open(sys.argv[1]))
+assert ev["calibration"] == sys.argv[2], ev["calibration"]
+assert ev["points"] == 60
+m = [lv["position"]["mean"] for lv in ev["levels"]]
+o = [lv["orientation_deg"]["mean"] for lv in ev["levels"]]
+assert m[2] < m[1] < m[0], m
+assert o[2] < o[1] < o[0], o
+assert ev["level3"]["applied"] + ev["level3"]["fallback"] + ev["level3"]["not_converged"] >= 60
+EOF
+ok eval
+
+# ---- apply ----
+"$BIN/tcal-apply" "$T/cal.tcal" --level 0 -i "$T/samples.csv" -o "$T/out0.csv" || fail "apply level 0"
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o "$T/out3.csv" || fail "apply level 3"
+"$BIN/tcal-apply" "$T/cal.tcal" <"$T/samples.csv" >"$T/out3-stdout.csv" || fail "apply stdin/stdout"
+cmp -s "$T/out3.csv" "$T/out3-stdout.csv" || fail "-i/-o and stdin/stdout outputs differ"
+for l in 1 2; do
+    "$BIN/tcal-apply" "$T/cal.tcal" --level $l -i "$T/samples.csv" -o "$T/out$l.csv" || fail "apply level $l"
+done
+python3 - "$T" <<'EOF' || fail "apply outputs"
+import csv, math, sys
+d = sys.argv[1]
+def rows(name):
+    with open(f"{d}/{name}", newline="") as f:
+        r = list(csv.reader(f))
+    return r[0], r[1:]
+ih, ib = rows("samples.csv")
+pose = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+for level in range(4):
+    oh, ob = rows(f"out{level}.csv")
+    # same columns in the same order, then level, region, flags
+    assert oh == ih + ["level", "region", "flags"], oh
+    assert len(ob) == len(ib)
+    for a, b in zip(ib, ob):
+        for c in ih:
+            if c not in pose:  # pass-through columns, byte for byte after CSV unquoting
+                assert a[ih.index(c)] == b[oh.index(c)], (c, a, b)
+        assert b[oh.index("region")] in ("grid", "shell", "outside")
+        lv = int(b[oh.index("level")])
+        assert 0 <= lv <= level
+        if level == 0:
+            assert lv == 0
+            for c in pose:  # pass through (quaternions renormalized: 1e-15)
+                x, y = float(a[ih.index(c)]), float(b[oh.index(c)])
+                assert (x == y) if c in "xyz" else abs(x - y) < 1e-15, (c, x, y)
+        else:
+            q = [float(b[oh.index(c)]) for c in pose[3:]]
+            assert abs(math.sqrt(sum(v * v for v in q)) - 1) < 1e-12
+    regions = {b[oh.index("region")] for b in ob}
+    if level == 3:
+        assert regions == {"grid", "shell", "outside"}, regions
+        assert {b[oh.index("level")] for b in ob} == {"1", "2", "3"}
+# the quoted label survived with its comma and quotes
+assert any(r[ih.index("label")] == 'sample 0, "quoted"' for r in ib)
+EOF
+ok apply
+
+# ---- -o replaces atomically: new inode, complete content, no temp files ----
+echo "old content" >"$T/replace.csv"
+ino_before=$(stat -c %i "$T/replace.csv")
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o "$T/replace.csv" || fail "apply onto an existing file"
+ino_after=$(stat -c %i "$T/replace.csv")
+[ "$ino_before" != "$ino_after" ] || fail "output rewritten in place, not renamed over"
+cmp -s "$T/replace.csv" "$T/out3.csv" || fail "replaced output differs from a fresh one"
+[ "$(stat -c %a "$T/replace.csv")" = 644 ] || fail "output mode $(stat -c %a "$T/replace.csv")"
+ino_before=$(stat -c %i "$T/cal.tcal")
+"$BIN/tcal-build" -q "$T/grid.csv" -o "$T/cal.tcal" || fail "rebuild"
+[ "$ino_before" != "$(stat -c %i "$T/cal.tcal")" ] || fail "blob rewritten in place"
+leftover=$(find "$T" -name '*.tmp*')
+[ -z "$leftover" ] || fail "temporary files left: $leftover"
+ok atomic
+
+# ---- usage ----
+for t in tcal-build tcal-eval tcal-apply; do
+    out=$("$BIN/$t" --help 2>/dev/null); rc=$?
+    [ $rc -eq 0 ] || fail "$t --help exit $rc"
+    grep -q "^usage: $t" <<<"$out" || fail "$t --help prints no usage on stdout"
+    "$BIN/$t" --no-such-option >/dev/null 2>"$T/err"; rc=$?
+    [ $rc -eq 2 ] || fail "$t unknown option exit $rc (expected 2)"
+    [ -s "$T/err" ] || fail "$t unknown option: nothing on stderr"
+    "$BIN/$t" >/dev/null 2>&1; rc=$?
+    [ $rc -eq 2 ] || fail "$t without arguments exit $rc (expected 2)"
+done
+"$BIN/tcal-apply" "$T/cal.tcal" --level 4 -i "$T/samples.csv" >/dev/null 2>&1; rc=$?
+[ $rc -eq 2 ] || fail "tcal-apply --level 4 exit $rc"
+"$BIN/tcal-build" "$T/grid.csv" -o "$T/x.tcal" --tets C >/dev/null 2>&1; rc=$?
+[ $rc -eq 2 ] || fail "tcal-build --tets C exit $rc"
+[ -e "$T/x.tcal" ] && fail "usage error still wrote a blob"
+"$BIN/tcal-eval" --max-steps 0 "$T/cal.tcal" "$T/test.csv" >/dev/null 2>&1; rc=$?
+[ $rc -eq 2 ] || fail "tcal-eval --max-steps 0 exit $rc"
+ok usage
+
+if [ $fails -ne 0 ]; then
+    echo "$fails failure(s)"
+    exit 1
+fi
+echo "all tool tests passed"
