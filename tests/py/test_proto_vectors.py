@@ -8,7 +8,10 @@ code with src/proto/proto.c nor with proto/vectors/gen_vectors.py's encoder). It
   * that the committed vectors are what the generator produces,
   * the bytes the C code puts on the wire: the real tcal-listen is run against a fake
     daemon written here (UDP handshake and Unix stream), its SUBSCRIBE / CONFIRM /
-    UNSUBSCRIBE are decoded here and its CSV output is compared with what we sent.
+    UNSUBSCRIBE are decoded here and its CSV output is compared with what we sent,
+  * differentially: 1500 mutated POSE datagrams through tcal-listen; the C side must accept
+    exactly the poses this oracle accepts, with identical values,
+  * interop with the real trackcald (skipped if it is not built).
 """
 import csv
 import io
@@ -459,3 +462,81 @@ def test_tcal_listen_against_trackcald():
             proc.terminate()
             proc.wait(timeout=10)
             log.close()
+
+
+def test_differential_c_decoder_vs_oracle_through_tcal_listen():
+    """Mutated POSE datagrams go to the real tcal-listen; the poses it prints must be exactly
+    the ones this oracle accepts (same order, same values), none more, none less."""
+    import random
+    exe = listen_bin()
+    rng = random.Random(20261213)
+    srv = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    srv.bind(("127.0.0.1", 0))
+    srv.settimeout(5)
+    port = srv.getsockname()[1]
+    datagrams, expected = [], []
+    for i in range(1500):
+        dg = b""
+        for k in range(rng.randint(1, 3)):
+            m = bytearray(gv.message("POSE", i * 4 + k, fake_pose(rng.randint(0, 20), rng.random() < 0.5)))
+            for _ in range(rng.randint(0, 3)):
+                what = rng.random()
+                if what < 0.5:   # flip a bit anywhere but the type field
+                    pos = rng.choice([j for j in range(len(m)) if j not in (4, 5)])
+                    m[pos] ^= 1 << rng.randint(0, 7)
+                elif what < 0.65:  # a poisoned double
+                    off = 12 + 36 + 8 * rng.randint(0, 6)
+                    m[off:off + 8] = struct.pack(">d", rng.choice([math.nan, math.inf, 1.002, 0.9995, -0.0]))
+                elif what < 0.8:  # toggle raw without fixing the length
+                    m[12 + 8] ^= 0x80
+                else:  # lie about the length
+                    m[0:4] = struct.pack(">I", rng.randint(0, len(m) + 16))
+            dg += bytes(m)
+        for st, used, f in decode_datagram(dg):
+            if st == "ok":
+                expected.append(f)
+        datagrams.append(dg)
+    end = fake_pose(0, False)
+    end["sensor"] = 65535
+    # output to a file, not a pipe: a full pipe would stall tcal-listen and overflow its socket
+    outf = tempfile.TemporaryFile(mode="w+")
+    proc = subprocess.Popen([exe, "--udp", "127.0.0.1:%d" % port, "--csv", "--raw",
+                             "--count", str(len(expected) + 1), "--timeout", "20"],
+                            stdout=outf, stderr=subprocess.PIPE, text=True)
+    try:
+        dg, peer = srv.recvfrom(2048)
+        nonce = decode(dg)[2]["nonce"]
+        srv.sendto(gv.message("CHALLENGE", 1, dict(nonce=nonce, cookie=5)), peer)
+        while decode(srv.recvfrom(2048)[0])[2].get("type") != 0x0203:
+            pass
+        srv.sendto(gv.message("SUBSCRIBED", 1, dict(lease_ms=60000, options=1, nonce=nonce)), peer)
+        for i, dg in enumerate(datagrams):
+            srv.sendto(dg, peer)
+            if i % 20 == 0:
+                time.sleep(0.002)  # loopback does not drop, but do not outrun the reader
+        srv.sendto(gv.message("POSE", 99999, end), peer)
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0, err
+        outf.seek(0)
+        out = outf.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        srv.close()
+        outf.close()
+    rows = list(csv.DictReader(io.StringIO(out)))
+    assert len(rows) == len(expected) + 1 and rows[-1]["sensor"] == "65535"
+    assert 200 < len(expected) < 4000  # the mutations left a real mix
+    for r, f in zip(rows, expected):
+        assert int(r["sensor"]) == f["sensor"] and int(r["frame"]) == f["frame"]
+        assert int(r["flags"]) == f["flags"] and int(r["level"]) == f["level"]
+        assert int(r["t_mono_ns"]) == f["t_mono_ns"] and int(r["t_real_ns"]) == f["t_real_ns"]
+        assert int(r["t_device"]) == f["t_device_us"]
+        for k in ("x", "y", "z", "qw", "qx", "qy", "qz"):
+            assert same(float(r[k]), f[k]), (k, r[k], f[k])
+        if f["flags"] & 0x8000:
+            for k in ("raw_x", "raw_y", "raw_z", "raw_qw", "raw_qx", "raw_qy", "raw_qz"):
+                assert same(float(r[k]), f[k]), (k, r[k], f[k])
+        else:
+            assert r["raw_x"] == ""
