@@ -209,8 +209,10 @@ static int bench_grid(int l, int m, int n, int nsamples, int runs, bench_result 
     tc_tetmesh ma, mb;
     if (grid_make(&g, l, m, n, 4.1) != 0)
         return -1;
-    if (tc_tetmesh_build(g.dim, g.tracked, g.err, g.qerr, 0, 1, 1.0, &ma) != TC_OK ||
-        tc_tetmesh_build(g.dim, g.tracked, g.err, g.qerr, 1, 1, 1.0, &mb) != TC_OK) {
+    double t0 = now_ns();
+    int rca = tc_tetmesh_build(g.dim, g.tracked, g.err, g.qerr, 0, 1, 1.0, &ma);
+    double build_ms = (now_ns() - t0) / 1e6;
+    if (rca != TC_OK || tc_tetmesh_build(g.dim, g.tracked, g.err, g.qerr, 1, 1, 1.0, &mb) != TC_OK) {
         fprintf(stderr, "bench_level2: mesh build failed\n");
         return -1;
     }
@@ -233,13 +235,13 @@ static int bench_grid(int l, int m, int n, int nsamples, int runs, bench_result 
     out->walk_one = time_lookups(&ma, NULL, pts, nsamples, runs, &missed[2]);
     out->walk_avg = time_lookups(&ma, &mb, pts, nsamples, runs, &missed[3]);
     out->missed = missed[0] + missed[1] + missed[2] + missed[3];
-    printf("grid %2dx%2dx%2d + shell: %d tets, voxels %dx%dx%d, %.1f tets/voxel (max %d), %.1f MB per mesh\n"
+    printf("grid %2dx%2dx%2d + shell: %d tets, voxels %dx%dx%d, %.1f tets/voxel (max %d), %.1f MB per mesh, built in %.1f ms\n"
            "    candidates in the sample's voxel: %.1f on average\n"
            "    uniform samples: one lookup (A) %7.1f ns, average of A and B %7.1f ns\n"
            "    moving sensor:   one lookup (A) %7.1f ns, average of A and B %7.1f ns\n"
            "    (%d samples, median of %d runs, %d not found)\n",
            l, m, n, ma.ntets, ma.vdim[0], ma.vdim[1], ma.vdim[2], (double)ma.nvtet / nvox, maxlist,
-           bytes / 1e6, cand, out->one, out->avg, out->walk_one, out->walk_avg, nsamples, runs, out->missed);
+           bytes / 1e6, build_ms, cand, out->one, out->avg, out->walk_one, out->walk_avg, nsamples, runs, out->missed);
     free(pts);
     tc_tetmesh_fini(&ma);
     tc_tetmesh_fini(&mb);

@@ -293,15 +293,17 @@ static void tet_box(const tc_tetmesh *m, int t, double lo[3], double hi[3])
     }
 }
 
-/* Barycentric weights of tet t as affine functions w_i(p) = f[i][0..2] . p + f[i][3],
- * computed from vert (not from bary, which may come from a file). 0 if flat. */
-static int tet_planes(const tc_tetmesh *m, int t, double f[4][4])
+/* The index's face-plane test for tet t: f[i] . (c, 1) >= 0 for voxel center c iff
+ * weight w_i reaches -TC_TET_PAD somewhere in the voxel (half-widths half). The weights come
+ * from vert, not from bary, which may come from a file. Returns 0 if the tet is flat. */
+static int tet_planes(const tc_tetmesh *m, int t, const double half[3], double f[4][4])
 {
     const tc_vec3 v0 = m->vert[m->tet[t][0]];
     double A[9], Mi[9];
     edge_matrix(v0, m->vert[m->tet[t][1]], m->vert[m->tet[t][2]], m->vert[m->tet[t][3]], A);
     if (tc_m3_inverse(A, Mi) != 0)
         return 0;
+    /* w_i(p) = f[i][0..2] . p + f[i][3]; w_0 = 1 - w_1 - w_2 - w_3. */
     for (int a = 0; a < 4; a++)
         f[0][a] = a < 3 ? 0 : 1;
     for (int r = 0; r < 3; r++) {
@@ -310,26 +312,10 @@ static int tet_planes(const tc_tetmesh *m, int t, double f[4][4])
         for (int a = 0; a < 4; a++)
             f[0][a] -= f[r + 1][a];
     }
-    return 1;
-}
-
-/* Whether voxel xyz (grown a little to absorb rounding in the voxel coordinate of a point)
- * reaches within TC_TET_PAD of the tet in every barycentric weight. */
-static int voxel_meets_tet(const tc_tetmesh *m, const int xyz[3], const double f[4][4])
-{
-    double c[3], half[3];
-    for (int a = 0; a < 3; a++) {
-        double lo = m->vlo[a] + xyz[a] / m->vinv[a], hi = m->vlo[a] + (xyz[a] + 1) / m->vinv[a];
-        c[a] = 0.5 * (lo + hi);
-        half[a] = 0.5 * (hi - lo) * (1 + 1e-9) + 8 * DBL_EPSILON * fmax(fabs(lo), fabs(hi));
-    }
-    for (int i = 0; i < 4; i++) {
-        double wmax = f[i][3];
-        for (int a = 0; a < 3; a++)
-            wmax += f[i][a] * c[a] + fabs(f[i][a]) * half[a];
-        if (wmax < -TC_TET_PAD)
-            return 0;
-    }
+    /* Max over a box = value at its center + sum |gradient| * half-width. */
+    for (int i = 0; i < 4; i++)
+        f[i][3] += TC_TET_PAD + fabs(f[i][0]) * half[0] + fabs(f[i][1]) * half[1] +
+                   fabs(f[i][2]) * half[2];
     return 1;
 }
 
@@ -391,6 +377,10 @@ int tc_tetmesh_index(tc_tetmesh *m)
         m->vinv[a] = m->vdim[a] / ext[a];
     }
 
+    /* Voxel half-widths, grown to absorb rounding in a point's voxel coordinate. */
+    double half[3];
+    for (int a = 0; a < 3; a++)
+        half[a] = 0.5 / m->vinv[a] * (1 + 1e-9) + 8 * DBL_EPSILON * fmax(fabs(lo[a]), fabs(hi[a]));
     const int nvox = (int)total;
     m->voff = calloc((size_t)nvox + 1, sizeof *m->voff);
     if (!m->voff)
@@ -405,7 +395,7 @@ int tc_tetmesh_index(tc_tetmesh *m)
                 continue;
             double tlo[3], thi[3], face[4][4];
             tet_box(m, t, tlo, thi);
-            const int planes = tet_planes(m, t, face);
+            const int planes = tet_planes(m, t, half, face);
             int r0[3], r1[3];
             for (int a = 0; a < 3; a++) {
                 r0[a] = vox_coord(m, a, tlo[a]);
@@ -414,9 +404,16 @@ int tc_tetmesh_index(tc_tetmesh *m)
             for (int z = r0[2]; z <= r1[2]; z++)
                 for (int y = r0[1]; y <= r1[1]; y++)
                     for (int x = r0[0]; x <= r1[0]; x++) {
-                        const int xyz[3] = {x, y, z};
-                        if (planes && !voxel_meets_tet(m, xyz, face))
-                            continue;
+                        if (planes) {
+                            const double cx = m->vlo[0] + (x + 0.5) / m->vinv[0],
+                                         cy = m->vlo[1] + (y + 0.5) / m->vinv[1],
+                                         cz = m->vlo[2] + (z + 0.5) / m->vinv[2];
+                            int meets = 1;
+                            for (int i = 0; i < 4 && meets; i++)
+                                meets = face[i][0] * cx + face[i][1] * cy + face[i][2] * cz + face[i][3] >= 0;
+                            if (!meets)
+                                continue;
+                        }
                         int vx = x + m->vdim[0] * (y + m->vdim[1] * z);
                         if (pass == 0) {
                             if (++count > INT32_MAX)
@@ -533,6 +530,8 @@ int tc_tetmesh_folded_cells(const tc_tetmesh *m, int (*out_cells)[3], int max)
     const int L = m->dim[0], M = m->dim[1];
     const int sh = m->shell;
     int n = 0, last = -1;
+    if (L < 2 || M < 2) /* not a mesh we built (a bad blob) */
+        return 0;
     for (int t = 0; t < m->ntets; t++) {
         if (!(m->tflags[t] & TC_TET_INVERTED) || (m->tflags[t] & TC_TET_SHELL))
             continue;

@@ -41,7 +41,10 @@ typedef struct {
     double (*bary)[12];  /* barycentric map: (w1,w2,w3) = M (p - v0), M row-major [0..8], v0 [9..11] */
     uint8_t *tflags;     /* TC_TET_* */
     int32_t *tcell;      /* cell index (in the extended lattice) of each tet */
-    /* Voxel index over the bounding box of all tets. */
+    /* Voxel index over the bounding box of all tets (about one voxel per tet). A voxel
+     * lists each tet whose bounding box, padded by TC_TET_PAD of its size, overlaps it,
+     * unless the whole voxel lies beyond one of the tet's face planes (a barycentric
+     * weight < -TC_TET_PAD all over it). Degenerate tets are not listed. */
     double vlo[3];       /* box origin */
     double vinv[3];      /* voxels per unit length per axis */
     int vdim[3];
