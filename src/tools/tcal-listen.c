@@ -60,11 +60,14 @@ typedef struct {
     long win_count;
     double rate_hz;
     uint64_t poses;
+    int have_frame;
+    uint32_t last_frame;
+    uint64_t missed;   /* device frames this sensor skipped (device, daemon or network loss) */
 } sensor_rate;
 
 static sensor_rate g_rates[MAX_SENSORS];
 
-static sensor_rate *rate_update(uint16_t sensor, int64_t t_ns)
+static sensor_rate *rate_update(uint16_t sensor, uint32_t frame, int64_t t_ns)
 {
     sensor_rate *r = NULL;
     for (int i = 0; i < MAX_SENSORS && !r; i++)
@@ -81,6 +84,12 @@ static sensor_rate *rate_update(uint16_t sensor, int64_t t_ns)
         return NULL;
     r->poses++;
     r->win_count++;
+    uint32_t ahead = frame - r->last_frame;
+    if (r->have_frame && ahead > 1 && ahead < 0x80000000u)
+        r->missed += ahead - 1;
+    if (!r->have_frame || (ahead && ahead < 0x80000000u))
+        r->last_frame = frame;
+    r->have_frame = 1;
     /* rate over windows of >= 1 s of the daemon's monotonic receive times */
     if (t_ns - r->win_start_ns >= 1000000000LL) {
         r->rate_hz = (double)(r->win_count - 1) * 1e9 / (double)(t_ns - r->win_start_ns);
@@ -129,6 +138,8 @@ static void print_pose_human(const tcw_pose *p, const sensor_rate *r, const char
     print_flags(stdout, p->flags);
     if (r && r->rate_hz > 0)
         printf("  %.1f Hz", r->rate_hz);
+    if (r && r->missed)
+        printf("  missed %llu", (unsigned long long)r->missed);
     putchar('\n');
     if (p->flags & TCW_PF_RAW) {
         const tc_pose *w = &p->raw;
@@ -413,7 +424,7 @@ int main(int argc, char **argv)
         case TCW_POSE: {
             if (want_status || control)
                 break;
-            sensor_rate *r = rate_update(m.u.pose.sensor, m.u.pose.t_mono_ns);
+            sensor_rate *r = rate_update(m.u.pose.sensor, m.u.pose.frame, m.u.pose.t_mono_ns);
             if (csv) {
                 if (!header_done)
                     print_csv_header(raw);
@@ -445,8 +456,9 @@ int main(int argc, char **argv)
                 (unsigned long long)cs.lost, (unsigned long long)cs.skipped);
         for (int i = 0; i < MAX_SENSORS; i++)
             if (g_rates[i].used)
-                fprintf(stderr, "tcal-listen:   sensor %u: %llu poses, %.1f Hz\n", g_rates[i].sensor,
-                        (unsigned long long)g_rates[i].poses, g_rates[i].rate_hz);
+                fprintf(stderr, "tcal-listen:   sensor %u: %llu poses, %.1f Hz, %llu frames missed\n",
+                        g_rates[i].sensor, (unsigned long long)g_rates[i].poses, g_rates[i].rate_hz,
+                        (unsigned long long)g_rates[i].missed);
     }
     tcc_close(cl);
     return exit_code;

@@ -402,6 +402,9 @@ def test_tcal_listen_unix_stream_split_writes():
             out, err = proc.communicate(timeout=10)
             assert proc.returncode == 0, err
             check_rows(out, poses, raw=False)
+            # sensor s sees frames 100+s, 103+s: two frames skipped, counted per sensor
+            assert "sensor 0: 2 poses, 0.0 Hz, 2 frames missed" in err, err
+            assert "sensor 2: 1 poses, 0.0 Hz, 0 frames missed" in err, err
             conn.close()
         finally:
             if proc.poll() is None:
