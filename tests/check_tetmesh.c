@@ -1040,6 +1040,55 @@ START_TEST(test_bad_input)
 }
 END_TEST
 
+START_TEST(test_from_vertices)
+{
+    /* A mesh rebuilt from its vertex arrays (what a blob stores) equals the original in
+     * every derived array, folded cells included. */
+    grid g;
+    grid_make(&g, 7, 5, 3, H7, 0.3, 70);
+    tc_vec3 tmp = g.tracked[10]; /* fold one spot so the inverted flags are exercised */
+    g.tracked[10] = g.tracked[11];
+    g.tracked[11] = tmp;
+    for (int cfg = 0; cfg < 4; cfg++) {
+        tc_tetmesh m = mesh_of(&g, cfg & 1, cfg >> 1), r;
+        REQ_INT(tc_tetmesh_from_vertices(m.dim, m.shell, m.parity, m.vert, m.err, m.qerr, &r), ==, TC_OK);
+        REQ_INT(r.ntets, ==, m.ntets);
+        REQ_INT(r.nverts, ==, m.nverts);
+        REQ(memcmp(r.tet, m.tet, (size_t)m.ntets * sizeof *m.tet) == 0);
+        REQ(memcmp(r.bary, m.bary, (size_t)m.ntets * sizeof *m.bary) == 0);
+        REQ(memcmp(r.tflags, m.tflags, (size_t)m.ntets) == 0);
+        REQ(memcmp(r.tcell, m.tcell, (size_t)m.ntets * sizeof *m.tcell) == 0);
+        REQ(memcmp(r.vdim, m.vdim, sizeof m.vdim) == 0);
+        REQ_INT(r.nvtet, ==, m.nvtet);
+        REQ(memcmp(r.vtet, m.vtet, (size_t)m.nvtet * sizeof *m.vtet) == 0);
+        REQ_INT(tc_tetmesh_folded_cells(&r, NULL, 0), ==, tc_tetmesh_folded_cells(&m, NULL, 0));
+        REQ_INT(tc_tetmesh_folded_cells(&r, NULL, 0), >, 0);
+        tc_tetmesh_fini(&r);
+
+        /* Hostile stored values are refused. */
+        int bad[3] = {m.dim[0], 1, m.dim[2]};
+        REQ_INT(tc_tetmesh_from_vertices(bad, m.shell, m.parity, m.vert, m.err, m.qerr, &r), ==, TC_ERR_GRID);
+        if (m.shell) {
+            int thin[3] = {3, m.dim[1], m.dim[2]}; /* a shell needs 2 grid layers inside */
+            REQ_INT(tc_tetmesh_from_vertices(thin, 1, m.parity, m.vert, m.err, m.qerr, &r), ==, TC_ERR_GRID);
+        }
+        REQ_INT(tc_tetmesh_from_vertices(m.dim, m.shell, 2, m.vert, m.err, m.qerr, &r), ==, TC_ERR_ARG);
+        REQ_INT(tc_tetmesh_from_vertices(m.dim, m.shell, m.parity, m.vert, m.err, NULL, &r), ==, TC_ERR_ARG);
+        double keep = m.err[3].z;
+        m.err[3].z = INFINITY;
+        REQ_INT(tc_tetmesh_from_vertices(m.dim, m.shell, m.parity, m.vert, m.err, m.qerr, &r), ==, TC_ERR_GRID);
+        m.err[3].z = keep;
+        tc_quat kq = m.qerr[5];
+        m.qerr[5] = tc_q(0, 0, 0, 0);
+        REQ_INT(tc_tetmesh_from_vertices(m.dim, m.shell, m.parity, m.vert, m.err, m.qerr, &r), ==, TC_ERR_GRID);
+        m.qerr[5] = kq;
+        REQ(r.vert == NULL && r.voff == NULL && r.ntets == 0); /* failures leave a zeroed mesh */
+        tc_tetmesh_fini(&m);
+    }
+    grid_free(&g);
+}
+END_TEST
+
 static Suite *tetmesh_suite(void)
 {
     Suite *s = suite_create("tetmesh");
@@ -1062,6 +1111,7 @@ static Suite *tetmesh_suite(void)
     tcase_add_test(tc, test_index_shape);
     tcase_add_test(tc, test_quaternion_alignment);
     tcase_add_test(tc, test_bad_input);
+    tcase_add_test(tc, test_from_vertices);
     suite_add_tcase(s, tc);
     return s;
 }

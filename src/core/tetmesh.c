@@ -197,6 +197,41 @@ static int fill_tets(tc_tetmesh *m)
     return usable ? TC_OK : TC_ERR_GRID;
 }
 
+/* Allocate the arrays of a mesh with extended dims m->dim. */
+static int alloc_mesh(tc_tetmesh *m)
+{
+    for (int a = 0; a < 3; a++)
+        if (m->dim[a] < 2 + 2 * m->shell || m->dim[a] > TET_MAX_DIM)
+            return TC_ERR_GRID;
+    const int64_t nv = (int64_t)m->dim[0] * m->dim[1] * m->dim[2];
+    const int64_t nt = 5 * (int64_t)(m->dim[0] - 1) * (m->dim[1] - 1) * (m->dim[2] - 1);
+    if (nt > INT32_MAX)
+        return TC_ERR_GRID;
+    m->nverts = (int)nv;
+    m->ntets = (int)nt;
+    m->vert = malloc((size_t)nv * sizeof *m->vert);
+    m->err = malloc((size_t)nv * sizeof *m->err);
+    m->qerr = malloc((size_t)nv * sizeof *m->qerr);
+    m->tet = malloc((size_t)nt * sizeof *m->tet);
+    m->bary = malloc((size_t)nt * sizeof *m->bary);
+    m->tflags = malloc((size_t)nt * sizeof *m->tflags);
+    m->tcell = malloc((size_t)nt * sizeof *m->tcell);
+    if (!m->vert || !m->err || !m->qerr || !m->tet || !m->bary || !m->tflags || !m->tcell)
+        return TC_ERR_NOMEM;
+    return TC_OK;
+}
+
+/* Everything after the vertices: tets, barycentric maps, flags, index. */
+static int finish_mesh(tc_tetmesh *m)
+{
+    int rc = fill_tets(m);
+    if (rc != TC_OK)
+        return rc;
+    rc = tc_tetmesh_index(m);
+    /* Our own arrays: only non-finite or flat geometry gets a format error here. */
+    return rc == TC_ERR_FORMAT ? TC_ERR_GRID : rc;
+}
+
 int tc_tetmesh_build(const int dim[3], const tc_vec3 *tracked, const tc_vec3 *err,
                      const tc_quat *qerr, int parity, int shell, double shell_scale,
                      tc_tetmesh *out_mesh)
@@ -224,34 +259,46 @@ int tc_tetmesh_build(const int dim[3], const tc_vec3 *tracked, const tc_vec3 *er
     m->parity = parity;
     for (int a = 0; a < 3; a++)
         m->dim[a] = dim[a] + 2 * shell;
-    const int64_t nv = (int64_t)m->dim[0] * m->dim[1] * m->dim[2];
-    const int64_t nt = 5 * (int64_t)(m->dim[0] - 1) * (m->dim[1] - 1) * (m->dim[2] - 1);
-    if (nt > INT32_MAX)
-        return TC_ERR_GRID;
-    m->nverts = (int)nv;
-    m->ntets = (int)nt;
-    m->vert = malloc((size_t)nv * sizeof *m->vert);
-    m->err = malloc((size_t)nv * sizeof *m->err);
-    m->qerr = malloc((size_t)nv * sizeof *m->qerr);
-    m->tet = malloc((size_t)nt * sizeof *m->tet);
-    m->bary = malloc((size_t)nt * sizeof *m->bary);
-    m->tflags = malloc((size_t)nt * sizeof *m->tflags);
-    m->tcell = malloc((size_t)nt * sizeof *m->tcell);
-    int rc = TC_ERR_NOMEM;
-    if (!m->vert || !m->err || !m->qerr || !m->tet || !m->bary || !m->tflags || !m->tcell)
-        goto fail;
-    if ((rc = fill_vertices(m, dim, tracked, err, qerr, shell_scale)) != TC_OK)
-        goto fail;
-    if ((rc = fill_tets(m)) != TC_OK)
-        goto fail;
-    if ((rc = tc_tetmesh_index(m)) != TC_OK) {
-        if (rc == TC_ERR_FORMAT) /* our own arrays: only non-finite geometry gets here */
-            rc = TC_ERR_GRID;
-        goto fail;
+    int rc = alloc_mesh(m);
+    if (rc == TC_OK)
+        rc = fill_vertices(m, dim, tracked, err, qerr, shell_scale);
+    if (rc == TC_OK)
+        rc = finish_mesh(m);
+    if (rc != TC_OK)
+        tc_tetmesh_fini(m);
+    return rc;
+}
+
+int tc_tetmesh_from_vertices(const int ext_dim[3], int shell, int parity, const tc_vec3 *vert,
+                             const tc_vec3 *err, const tc_quat *qerr, tc_tetmesh *out_mesh)
+{
+    if (!out_mesh)
+        return TC_ERR_ARG;
+    memset(out_mesh, 0, sizeof *out_mesh);
+    if (!ext_dim || !vert || !err || !qerr || (parity != 0 && parity != 1) ||
+        (shell != 0 && shell != 1))
+        return TC_ERR_ARG;
+    tc_tetmesh *m = out_mesh;
+    m->shell = shell;
+    m->parity = parity;
+    memcpy(m->dim, ext_dim, sizeof m->dim);
+    int rc = alloc_mesh(m);
+    if (rc == TC_OK) {
+        for (int v = 0; v < m->nverts; v++)
+            if (!tc_v3_finite(vert[v]) || !tc_v3_finite(err[v]) || !tc_q_finite(qerr[v]) ||
+                !(tc_q_norm(qerr[v]) > 0)) {
+                rc = TC_ERR_GRID;
+                break;
+            }
     }
-    return TC_OK;
-fail:
-    tc_tetmesh_fini(m);
+    if (rc == TC_OK) {
+        memcpy(m->vert, vert, (size_t)m->nverts * sizeof *vert);
+        memcpy(m->err, err, (size_t)m->nverts * sizeof *err);
+        memcpy(m->qerr, qerr, (size_t)m->nverts * sizeof *qerr);
+        rc = finish_mesh(m);
+    }
+    if (rc != TC_OK)
+        tc_tetmesh_fini(m);
     return rc;
 }
 

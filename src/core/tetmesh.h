@@ -64,6 +64,14 @@ int tc_tetmesh_build(const int dim[3], const tc_vec3 *tracked, const tc_vec3 *er
                      tc_tetmesh *out_mesh);
 void tc_tetmesh_fini(tc_tetmesh *mesh);
 
+/* Rebuild a mesh from its vertex arrays alone (all a blob needs to store): ext_dim =
+ * mesh->dim, shell, parity, and nverts = product(ext_dim) entries of vert/err/qerr as built.
+ * Derives tets, barycentric maps, flags and the index exactly as tc_tetmesh_build did, so
+ * no derived array has to be trusted from a file. Copies the inputs. Returns TC_OK,
+ * TC_ERR_ARG, TC_ERR_GRID (dims, non-finite values, no usable tet) or TC_ERR_NOMEM. */
+int tc_tetmesh_from_vertices(const int ext_dim[3], int shell, int parity, const tc_vec3 *vert,
+                             const tc_vec3 *err, const tc_quat *qerr, tc_tetmesh *out_mesh);
+
 /* Tet containing p (barycentric weights >= -tol), or -1. Deterministic: among several
  * containing tets (folded mesh, or p on a shared face), the lowest-index non-inverted one,
  * else the lowest. Gives the same answer as a linear search over all tets for
