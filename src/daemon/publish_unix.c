@@ -16,14 +16,15 @@
 #include <string.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
+#include <sys/uio.h>
 #include <sys/un.h>
 #include <unistd.h>
 
 typedef struct {
     int fd;
     unsigned id;
-    uint8_t *out;
-    size_t out_len, out_cap;
+    uint8_t *out;            /* ring: out_len queued bytes from out[out_head], wrapping */
+    size_t out_head, out_len, out_cap;
     uint32_t seq;
     uint64_t lost;
     int64_t backlog_since;   /* first loss since the queue was last empty, 0 = none */
@@ -52,11 +53,36 @@ static void client_close(tcd_unixpub *pub, uclient *c, const char *why)
     c->dead = 1;
 }
 
-/* Nonblocking flush of the queue. */
+/* Queue n bytes whole, or nothing (returns -1 when they do not fit). */
+static int queue_put(uclient *c, const uint8_t *src, size_t n)
+{
+    if (n > c->out_cap - c->out_len)
+        return -1;
+    size_t tail = (c->out_head + c->out_len) % c->out_cap;
+    size_t first = n < c->out_cap - tail ? n : c->out_cap - tail;
+    memcpy(c->out + tail, src, first);
+    memcpy(c->out, src + first, n - first);
+    c->out_len += n;
+    return 0;
+}
+
+/* Nonblocking flush of the queue: one sendmsg of the ring's one or two pieces. */
 static void client_flush(tcd_unixpub *pub, uclient *c, int64_t now_ns)
 {
     while (c->out_len > 0 && !c->dead) {
-        ssize_t w = send(c->fd, c->out, c->out_len, MSG_NOSIGNAL | MSG_DONTWAIT);
+        struct iovec iov[2];
+        size_t first = c->out_cap - c->out_head;
+        if (first > c->out_len)
+            first = c->out_len;
+        iov[0].iov_base = c->out + c->out_head;
+        iov[0].iov_len = first;
+        iov[1].iov_base = c->out;
+        iov[1].iov_len = c->out_len - first;
+        struct msghdr mh;
+        memset(&mh, 0, sizeof mh);
+        mh.msg_iov = iov;
+        mh.msg_iovlen = iov[1].iov_len ? 2 : 1;
+        ssize_t w = sendmsg(c->fd, &mh, MSG_NOSIGNAL | MSG_DONTWAIT);
         if (w < 0) {
             if (errno == EINTR)
                 continue;
@@ -68,11 +94,13 @@ static void client_flush(tcd_unixpub *pub, uclient *c, int64_t now_ns)
             }
             break;
         }
-        memmove(c->out, c->out + w, c->out_len - (size_t)w);
+        c->out_head = (c->out_head + (size_t)w) % c->out_cap;
         c->out_len -= (size_t)w;
     }
-    if (c->out_len == 0)
+    if (c->out_len == 0) {
+        c->out_head = 0;
         c->backlog_since = 0;
+    }
     if (c->backlog_since && now_ns - c->backlog_since > pub->timeout_ns)
         client_close(pub, c, "disconnected: not reading");
 }
@@ -90,18 +118,18 @@ static void client_send_msg(uclient *c, tcw_msg *m, int64_t now_ns)
     if (m->type == TCW_STATUS)
         m->u.status.msgs_lost = c->lost;
     m->seq = c->seq;
+    uint8_t buf[TCW_MAX_MSG_LEN];
     size_t len;
-    int rc = tcw_encode(m, c->out + c->out_len, c->out_cap - c->out_len, &len);
-    if (rc == TCW_ERR_SPACE) {
-        note_loss(c, 1, now_ns);
-        return;
-    }
+    int rc = tcw_encode(m, buf, sizeof buf, &len);
     if (rc != TCW_OK) {
         tcd_err("internal: cannot encode %s: %s", tcw_type_name(m->type), tcw_strerror(rc));
         return;
     }
+    if (queue_put(c, buf, len) < 0) {
+        note_loss(c, 1, now_ns);
+        return;
+    }
     c->seq++;
-    c->out_len += len;
 }
 
 static void client_send_status(tcd_unixpub *pub, uclient *c, int64_t now_ns)
@@ -397,10 +425,14 @@ void tcd_unixpub_frame(tcd_unixpub *pub, const tcd_batch *b, int64_t now_ns)
         if (c->dead)
             continue;
         int v = c->raw ? TCD_BATCH_RAW : TCD_BATCH_PLAIN;
-        size_t len = tcd_batch_copy(b, v, 0, b->n, c->out + c->out_len, c->out_cap - c->out_len, &c->seq);
-        if (len == 0 && b->n > 0)
+        /* Patch this client's seq numbers into a copy, then queue the frame whole. */
+        uint8_t frame[sizeof b->buf[0]];
+        uint32_t seq = c->seq;
+        size_t len = tcd_batch_copy(b, v, 0, b->n, frame, sizeof frame, &seq);
+        if (queue_put(c, frame, len) == 0)
+            c->seq = seq;
+        else
             note_loss(c, (uint64_t)b->n, now_ns);
-        c->out_len += len;
         client_flush(pub, c, now_ns);
     }
     sweep(pub);

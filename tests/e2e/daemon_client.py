@@ -151,8 +151,10 @@ def cmd_unix(a):
     end = time.monotonic() + a.seconds
     first = True
     while time.monotonic() < end:
+        if a.read_delay:
+            time.sleep(a.read_delay)
         try:
-            chunk = s.recv(65536)
+            chunk = s.recv(a.read_size)
         except socket.timeout:
             continue
         if not chunk:
@@ -188,6 +190,10 @@ def report(st, a):
         fail("calibration ids %s, expected only %s" % (summary["calib_ids"], a.expect_calib))
     if a.max_gap_ms and st.max_gap_s * 1000 > a.max_gap_ms:
         fail("pose stream interrupted for %.0f ms (max %d)" % (st.max_gap_s * 1000, a.max_gap_ms))
+    if summary["lost"][0] < getattr(a, "min_lost", 0):
+        fail("daemon reports %d messages lost to us, expected >= %d" % (summary["lost"][0], a.min_lost))
+    if getattr(a, "min_lost", 0) and st.seq_gaps == 0:
+        fail("messages lost but no sequence gap seen")
     if summary["dropped"] < a.min_dropped:
         fail("daemon reports %d dropped records, expected >= %d" % (summary["dropped"], a.min_dropped))
     if a.expect_level is not None and summary["levels"] != [a.expect_level]:
@@ -445,6 +451,9 @@ def main():
         p.add_argument("--max-jump", type=float, default=0.0)
         p.add_argument("--sensors", type=int, default=0)
         p.add_argument("--min-dropped", type=int, default=0)
+        p.add_argument("--read-delay", type=float, default=0.0)
+        p.add_argument("--read-size", type=int, default=65536)
+        p.add_argument("--min-lost", type=int, default=0)
     p = sub.add_parser("udp-abuse")
     p.add_argument("host")
     p.add_argument("port", type=int)

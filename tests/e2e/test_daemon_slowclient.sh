@@ -40,4 +40,16 @@ wait "$EXTRA_PIDS" || fail "first client disturbed: $(cat "$WORK/first.out")"
 EXTRA_PIDS=""
 grep -q "refused a client" "$WORK/daemon.log" || fail "no log line for the refused client"
 stop_daemon
+
+sed -i 's/^client_timeout = 1$/client_timeout = 30/; /^max_clients/d' "$WORK/slow.conf"
+"$BIN/trackcald" --config "$WORK/slow.conf" --device sim:clean,sensors=4,rate=500 2>>"$WORK/daemon.log" &
+DAEMON_PID=$!
+wait_for_socket "$SOCK"
+# A client that reads, but too slowly (small reads with pauses): it loses whole messages, sees
+# them as seq gaps and in its STATUS, and its stream never contains a partial message (the
+# queue wraps around while it is never empty).
+out=$($PY unix "$SOCK" --seconds 3 --read-delay 0.01 --read-size 500 --min-poses 100 --min-lost 1) \
+    || fail "slow reader: $out"
+echo "slow reader: $out"
+stop_daemon
 echo "PASS"
