@@ -54,7 +54,6 @@ static double rnd_range(double a, double b) { return a + (b - a) * rnd(); }
 typedef struct {
     int dim[3];
     int n;
-    double h[3];       /* spacing of the correct lattice */
     tc_vec3 *correct;
     tc_vec3 *tracked;
     tc_vec3 *err;
@@ -69,7 +68,6 @@ static void grid_make(grid *g, int l, int m, int n, const double h[3], double wa
     rng_seed(seed);
     g->dim[0] = l, g->dim[1] = m, g->dim[2] = n;
     g->n = l * m * n;
-    memcpy(g->h, h, sizeof g->h);
     g->correct = malloc((size_t)g->n * sizeof *g->correct);
     g->tracked = malloc((size_t)g->n * sizeof *g->tracked);
     g->err = malloc((size_t)g->n * sizeof *g->err);
@@ -130,7 +128,7 @@ static tc_tetmesh mesh_of(const grid *g, int parity, int shell)
     return m;
 }
 
-/* q1 and q2 are the same quaternion up to sign, within tol per component. */
+/* L1 distance between two quaternions, up to sign (q and -q are one rotation). */
 static double quat_dist(tc_quat a, tc_quat b)
 {
     double dp = fabs(a.w - b.w) + fabs(a.x - b.x) + fabs(a.y - b.y) + fabs(a.z - b.z);
@@ -944,6 +942,7 @@ START_TEST(test_quaternion_alignment)
             tc_quat dq;
             double w[4];
             int tl = tc_tetmesh_locate(&m, p, TC_TET_TOL, w);
+            REQ_INT(tl, >=, 0);
             REQ_INT(tc_tetmesh_correct(&m, p, &dp, &dq, NULL, NULL), ==, tl);
             tc_quat sum = tc_q(0, 0, 0, 0), ref = tc_q_identity();
             for (int c = 0; c < 4; c++) {
