@@ -161,7 +161,7 @@ static double mean_candidates(const tc_tetmesh *m, const tc_vec3 *pts, int n)
 
 /* ns per sample of one lookup (mesh b NULL) or of the A/B average; median of runs. */
 static double time_lookups(const tc_tetmesh *a, const tc_tetmesh *b, const tc_vec3 *pts, int n,
-                           int runs, int *out_missed)
+                           int runs, int *out_missed, double *out_best)
 {
     double *t = malloc((size_t)runs * sizeof *t);
     int missed = 0;
@@ -192,6 +192,7 @@ static double time_lookups(const tc_tetmesh *a, const tc_tetmesh *b, const tc_ve
     }
     qsort(t, (size_t)runs, sizeof *t, cmp_double);
     double med = t[runs / 2];
+    *out_best = t[0];
     free(t);
     *out_missed = missed;
     return med;
@@ -199,6 +200,7 @@ static double time_lookups(const tc_tetmesh *a, const tc_tetmesh *b, const tc_ve
 
 typedef struct {
     double one, avg;         /* uniform samples */
+    double one_best, avg_best; /* their fastest runs */
     double walk_one, walk_avg; /* moving-sensor samples */
     int missed;
 } bench_result;
@@ -229,19 +231,22 @@ static int bench_grid(int l, int m, int n, int nsamples, int runs, bench_result 
     int missed[4];
     make_uniform_samples(&g, pts, nsamples);
     double cand = mean_candidates(&ma, pts, nsamples);
-    out->one = time_lookups(&ma, NULL, pts, nsamples, runs, &missed[0]);
-    out->avg = time_lookups(&ma, &mb, pts, nsamples, runs, &missed[1]);
+    out->one = time_lookups(&ma, NULL, pts, nsamples, runs, &missed[0], &out->one_best);
+    out->avg = time_lookups(&ma, &mb, pts, nsamples, runs, &missed[1], &out->avg_best);
     make_walk_samples(&g, pts, nsamples);
-    out->walk_one = time_lookups(&ma, NULL, pts, nsamples, runs, &missed[2]);
-    out->walk_avg = time_lookups(&ma, &mb, pts, nsamples, runs, &missed[3]);
+    double best;
+    out->walk_one = time_lookups(&ma, NULL, pts, nsamples, runs, &missed[2], &best);
+    out->walk_avg = time_lookups(&ma, &mb, pts, nsamples, runs, &missed[3], &best);
     out->missed = missed[0] + missed[1] + missed[2] + missed[3];
     printf("grid %2dx%2dx%2d + shell: %d tets, voxels %dx%dx%d, %.1f tets/voxel (max %d), %.1f MB per mesh, built in %.1f ms\n"
            "    candidates in the sample's voxel: %.1f on average\n"
-           "    uniform samples: one lookup (A) %7.1f ns, average of A and B %7.1f ns\n"
+           "    uniform samples: one lookup (A) %7.1f ns, average of A and B %7.1f ns"
+           "   (fastest run %.1f, %.1f)\n"
            "    moving sensor:   one lookup (A) %7.1f ns, average of A and B %7.1f ns\n"
            "    (%d samples, median of %d runs, %d not found)\n",
            l, m, n, ma.ntets, ma.vdim[0], ma.vdim[1], ma.vdim[2], (double)ma.nvtet / nvox, maxlist,
-           bytes / 1e6, build_ms, cand, out->one, out->avg, out->walk_one, out->walk_avg, nsamples, runs, out->missed);
+           bytes / 1e6, build_ms, cand, out->one, out->avg, out->one_best, out->avg_best,
+           out->walk_one, out->walk_avg, nsamples, runs, out->missed);
     free(pts);
     tc_tetmesh_fini(&ma);
     tc_tetmesh_fini(&mb);
@@ -260,8 +265,9 @@ int main(int argc, char **argv)
     bench_result small, big;
     if (bench_grid(7, 5, 3, nsamples, runs, &small) != 0 || bench_grid(25, 25, 25, nsamples, runs, &big) != 0)
         return 1;
-    printf("ratio 25x25x25 / 7x5x3 (target <= 2): uniform %.2f, moving sensor %.2f (one lookup)\n",
-           big.one / small.one, big.walk_one / small.walk_one);
+    printf("ratio 25x25x25 / 7x5x3 (target <= 2), one lookup: uniform %.2f (fastest runs %.2f), "
+           "moving sensor %.2f\n",
+           big.one / small.one, big.one_best / small.one_best, big.walk_one / small.walk_one);
     printf("budget 300 ns for the A/B average on 7x5x3: %s (%.1f ns uniform)\n",
            small.avg <= 300 ? "met" : "NOT met", small.avg);
     if (sink == 42.0)
