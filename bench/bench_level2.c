@@ -238,7 +238,8 @@ static int bench_grid(int l, int m, int n, int nsamples, int runs, bench_result 
     out->walk_one = time_lookups(&ma, NULL, pts, nsamples, runs, &missed[2], &best);
     out->walk_avg = time_lookups(&ma, &mb, pts, nsamples, runs, &missed[3], &best);
     out->missed = missed[0] + missed[1] + missed[2] + missed[3];
-    printf("grid %2dx%2dx%2d + shell: %d tets, voxels %dx%dx%d, %.1f tets/voxel (max %d), %.1f MB per mesh, built in %.1f ms\n"
+    printf("grid %2dx%2dx%2d + shell: %d tets, voxels %dx%dx%d, %.1f tets/voxel (max %d), "
+           "%.1f MB per mesh, built in %.1f ms\n"
            "    candidates in the sample's voxel: %.1f on average\n"
            "    uniform samples: one lookup (A) %7.1f ns, average of A and B %7.1f ns"
            "   (fastest run %.1f, %.1f)\n"

@@ -508,7 +508,8 @@ START_TEST(test_continuity)
                 tc_vec3 dp1, dp2;
                 tc_quat dq1, dq2;
                 int t1 = tc_tetmesh_correct(&m, tc_v3_add(p, tc_v3_scale(nrm, d)), &dp1, &dq1, NULL, NULL);
-                int t2 = tc_tetmesh_correct(&m, tc_v3_add(p, tc_v3_scale(nrm, 2 * d)), &dp2, &dq2, NULL, NULL);
+                int t2 = tc_tetmesh_correct(&m, tc_v3_add(p, tc_v3_scale(nrm, 2 * d)), &dp2, &dq2,
+                                            NULL, NULL);
                 REQ_INT(t1, ==, t2);
                 side_t[sgn] = t1;
                 side_dp[sgn] = tc_v3_sub(tc_v3_scale(dp1, 2), dp2);
@@ -564,7 +565,8 @@ START_TEST(test_shell_vertices)
                 REQ_DBL(tc_v3_norm(m.err[v]), ==, 0);
                 REQ_DBL(quat_dist(m.qerr[v], tc_q_identity()), ==, 0);
                 int gn = (c[0] + d[0]) + g.dim[0] * ((c[1] + d[1]) + g.dim[1] * (c[2] + d[2]));
-                tc_vec3 want = tc_v3_add(g.tracked[gc], tc_v3_scale(tc_v3_sub(g.tracked[gc], g.tracked[gn]), s));
+                tc_vec3 out = tc_v3_sub(g.tracked[gc], g.tracked[gn]);
+                tc_vec3 want = tc_v3_add(g.tracked[gc], tc_v3_scale(out, s));
                 REQ_DBL(tc_v3_norm(tc_v3_sub(m.vert[v], want)), <=, 1e-12);
             }
     REQ_INT(nshell, ==, L * M * N - g.n);
@@ -727,7 +729,8 @@ START_TEST(test_folded_detected)
                            (cells[c][2] == 1 || cells[c][2] == 0);
             ck_assert_msg(touches, "cell (%d,%d,%d) named folded", cells[c][0], cells[c][1], cells[c][2]);
             if (c)
-                REQ_INT(cells[c - 1][0] + 6 * (cells[c - 1][1] + 4 * cells[c - 1][2]), <, cells[c][0] + 6 * (cells[c][1] + 4 * cells[c][2]));
+                REQ_INT(cells[c - 1][0] + 6 * (cells[c - 1][1] + 4 * cells[c - 1][2]), <,
+                        cells[c][0] + 6 * (cells[c][1] + 4 * cells[c][2])); /* ascending */
         }
         /* The cells between the two points, (3,*,*), must fold. */
         int between = 0;
@@ -1075,11 +1078,13 @@ START_TEST(test_from_vertices)
         REQ_INT(tc_tetmesh_from_vertices(m.dim, m.shell, m.parity, m.vert, m.err, NULL, &r), ==, TC_ERR_ARG);
         double keep = m.err[3].z;
         m.err[3].z = INFINITY;
-        REQ_INT(tc_tetmesh_from_vertices(m.dim, m.shell, m.parity, m.vert, m.err, m.qerr, &r), ==, TC_ERR_GRID);
+        REQ_INT(tc_tetmesh_from_vertices(m.dim, m.shell, m.parity, m.vert, m.err, m.qerr, &r), ==,
+                TC_ERR_GRID);
         m.err[3].z = keep;
         tc_quat kq = m.qerr[5];
         m.qerr[5] = tc_q(0, 0, 0, 0);
-        REQ_INT(tc_tetmesh_from_vertices(m.dim, m.shell, m.parity, m.vert, m.err, m.qerr, &r), ==, TC_ERR_GRID);
+        REQ_INT(tc_tetmesh_from_vertices(m.dim, m.shell, m.parity, m.vert, m.err, m.qerr, &r), ==,
+                TC_ERR_GRID);
         m.qerr[5] = kq;
         REQ(r.vert == NULL && r.voff == NULL && r.ntets == 0); /* failures leave a zeroed mesh */
         tc_tetmesh_fini(&m);
