@@ -11,6 +11,9 @@
  * where its polynomial pieces are valid, a longer jump is guesswork. */
 #define MAX_STEP_CELLS 1.0
 #define MAX_HALVINGS 12
+/* A simplex that has not met its test after this many steps is restarted at its best point
+ * (bench: removes the stalls near faces at +5% mean steps; 50 or no limit leave some). */
+#define RESTART_CHUNK 40
 
 typedef struct {
     double lo[3], hi[3];
@@ -163,9 +166,10 @@ static double eq8(const double *x, void *vctx)
     return dx * dx + dy * dy + dz * dz;
 }
 
-/* Initial simplex offsets for a restart at x: the distance to the root that the residual
- * and the local slope suggest, per axis, within [10 ptol, 0.1 cell]. */
-static void restart_step(const tc_tricubic *spline, const double x[3], double rn, double ptol,
+/* Initial simplex offsets for a restart at x: twice the distance to the root that the
+ * residual and the local slope suggest, per axis, at most 0.1 cell. The floor only keeps
+ * the offset nonzero: a restart larger than the remaining distance wastes its steps. */
+static void restart_step(const tc_tricubic *spline, const double x[3], double rn,
                          double step[3])
 {
     double s[3], J[9];
@@ -173,7 +177,7 @@ static void restart_step(const tc_tricubic *spline, const double x[3], double rn
     for (int a = 0; a < 3; a++) {
         double slope = sqrt(J[a] * J[a] + J[3 + a] * J[3 + a] + J[6 + a] * J[6 + a]);
         double d = slope > 0 ? 2 * rn / slope : 0.1;
-        step[a] = fmin(0.1, fmax(10 * ptol, isfinite(d) ? d : 0.1));
+        step[a] = fmin(0.1, fmax(1e-12, isfinite(d) ? d : 0.1));
     }
 }
 
@@ -191,24 +195,25 @@ int tc_inverse_simplex(const tc_tricubic *spline, tc_vec3 p, const double uvw0[3
     eq8_ctx ctx = {spline, p};
     int steps = 0, converged = 0;
     double rn = INFINITY;
-    /* Nelder-Mead can stall: a simplex projected flat onto a face of the box cannot leave
-     * it, and the stopping test (spread and size) can be met a little short of rtol. Both
-     * are cured by starting a fresh simplex at the best point, within the same step cap. */
-    for (int restart = 0; restart < 4 && steps < cap; restart++) {
-        int used = 0;
+    /* Nelder-Mead can stall: near a face of the box the mirrored trial points can leave the
+     * simplex flat, and the stopping test (spread and size) can be met a little short of
+     * rtol. Both are cured by a fresh simplex at the best point, sized by residual/slope,
+     * after a met test or RESTART_CHUNK steps, within the same step cap. */
+    for (int restart = 0; steps < cap; restart++) {
+        int used = 0, budget = cap - steps;
+        if (budget > RESTART_CHUNK)
+            budget = RESTART_CHUNK;
         double fmin = INFINITY;
-        /* The simplex's own test, in eq. 8's units: every vertex within ptol of the best,
-         * squared residuals within (rtol/2)^2 of one another. */
-        int done = tc_simplex_minimize(3, eq8, &ctx, x, step, b.lo, b.hi, cap - steps,
+        int done = tc_simplex_minimize(3, eq8, &ctx, x, step, b.lo, b.hi, budget,
                                        0.25 * prm->rtol * prm->rtol, prm->ptol, &used, &fmin);
         if (done < 0)
             return done;
         steps += used;
         rn = isfinite(fmin) ? sqrt(fmin) : INFINITY;
         converged = (done == 1 && rn < prm->rtol) || rn < prm->rtol * 1e-3;
-        if (converged || done == 0)
+        if (converged)
             break;
-        restart_step(spline, x, rn, prm->ptol, step);
+        restart_step(spline, x, rn, step);
     }
     memcpy(out->uvw, x, sizeof x);
     out->residual = rn;

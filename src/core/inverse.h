@@ -26,10 +26,12 @@ typedef struct {
 } tc_inverse_params;
 
 #define TC_NEWTON_DEFAULT_STEPS 20
-/* Smallest cap at which the simplex agrees with Newton to 1e-4 cell on >= 99% of samples
- * (bench/bench_level3: warped 7x5x3 grid, starts 0.05 cell off). Its stopping test needs
- * more: ~80 steps at ptol 1e-5 / rtol 1e-5 cell, ~200 at the Newton defaults. */
-#define TC_SIMPLEX_DEFAULT_STEPS 55
+/* Simplex: the smallest cap at which >= 99% of samples meet the stopping test at the
+ * pipeline's tolerances (ptol 1e-9, rtol 1e-9 x cell), measured by bench/bench_level3 on a
+ * warped 7x5x3 grid from starts 0.05 cell off: 135 (mean 113 steps, 100% at 200). Agreement
+ * with Newton to 1e-4 cell alone is reached at 55, but then no sample meets the test, and
+ * the pipeline would flag every one not converged and fall back to level 2. */
+#define TC_SIMPLEX_DEFAULT_STEPS 135
 
 /* Both: prm->max_steps <= 0 means the solver's default cap. uvw0 is clamped into the box
  * first. Return TC_OK (the outcome is in out) or TC_ERR_ARG (NULL pointer, ncomp != 3,
@@ -44,9 +46,9 @@ int tc_inverse_newton(const tc_tricubic *spline, tc_vec3 p, const double uvw0[3]
                       const tc_inverse_params *prm, tc_inverse_result *out);
 /* Bounded downhill simplex (Nelder-Mead) minimizing |p - s(u,v,w)|^2 (eq. 8), started at
  * uvw0 with an initial simplex of size 0.1 cells (the paper's method). Simplex stop test:
- * vertices within ptol of the best and squared residuals within (rtol/2)^2; a stall short of
- * the stopping test restarts a smaller simplex at the best point (up to 3 times) within the
- * same cap. Steps are simplex steps (1 to 5 evaluations each; see core/simplex.h). */
+ * vertices within ptol of the best and squared residuals within (rtol/2)^2. A simplex that
+ * stops short of the solver's test, or runs 40 steps without meeting its own, is restarted
+ * at its best point with offsets sized by residual/slope, within the same cap. Steps are simplex steps (1 to 5 evaluations each; see core/simplex.h). */
 int tc_inverse_simplex(const tc_tricubic *spline, tc_vec3 p, const double uvw0[3],
                        const tc_inverse_params *prm, tc_inverse_result *out);
 
