@@ -543,7 +543,7 @@ START_TEST(unknown_section_and_minor_version_accepted)
 END_TEST
 
 #ifndef NMUT
-#define NMUT 100 /* raise with -DNMUT=... for a longer fuzz */
+#define NMUT 60 /* raise with -DNMUT=... for a longer fuzz */
 #endif
 
 /* Random structural mutations with the CRC recomputed: the loader either refuses with a

@@ -549,6 +549,54 @@ START_TEST(level2_continuity)
 }
 END_TEST
 
+/* Rays from the grid's middle out through the shell to beyond it, in steps of 1e-3 cells:
+ * the level-2 correction (output minus level 1) never jumps, fades to zero at the shell's
+ * outer surface, and is exactly zero outside; regions go grid -> shell -> outside. */
+START_TEST(level2_continuous_through_shell)
+{
+    model m;
+    model_init(&m, WARP_FULL, 7, 5, 3);
+    gdata g;
+    gdata_make(&g, &m, 1);
+    tc_calib *c = build_ok(&g.grid, NULL, NULL);
+    int rays = 0;
+    for (int dz = -1; dz <= 1; dz++)
+        for (int dy = -1; dy <= 1; dy++)
+            for (int dx = -1; dx <= 1; dx++) {
+                if (!dx && !dy && !dz)
+                    continue;
+                double dir[3] = {dx, dy, dz}, start[3] = {3.02, 2.01, 1.03}, umax = 0;
+                /* far enough to leave a one-cell shell along every axis used */
+                umax = 3.0 + 2.5;
+                tc_vec3 prev = {0, 0, 0};
+                int prev_region = TC_REGION_GRID, nshell = 0, first = 1;
+                for (double t = 0; t <= umax; t += 1e-3) {
+                    tc_vec3 cor = lattice(&m, start[0] + t * dir[0], start[1] + t * dir[1], start[2] + t * dir[2]);
+                    tc_pose in = measure(&m, cor);
+                    tc_result r2 = apply_ok(c, 2, -1, 0, in), r1 = apply_ok(c, 1, -1, 0, in);
+                    tc_vec3 corr = tc_v3_sub(r2.pose.p, r1.pose.p);
+                    ck_assert_msg(r2.region >= prev_region, "ray (%d,%d,%d) t %.3f: region %d after %d", dx, dy, dz, t,
+                                  r2.region, prev_region);
+                    if (r2.region == TC_REGION_OUTSIDE)
+                        ck_assert(corr.x == 0 && corr.y == 0 && corr.z == 0);
+                    if (!first)
+                        ck_assert_msg(dist(corr, prev) < 5e-3 * H, "ray (%d,%d,%d) t %.3f: correction jumps by %.3g", dx,
+                                      dy, dz, t, dist(corr, prev));
+                    nshell += r2.region == TC_REGION_SHELL;
+                    prev = corr;
+                    prev_region = r2.region;
+                    first = 0;
+                }
+                ck_assert_msg(prev_region == TC_REGION_OUTSIDE && nshell > 0, "ray (%d,%d,%d) never left the shell",
+                              dx, dy, dz);
+                rays++;
+            }
+    ck_assert_int_eq(rays, 26);
+    tc_calib_destroy(c);
+    gdata_free(&g);
+}
+END_TEST
+
 /* ---- exactness against the model ---- */
 
 /* Barycentric interpolation of error vectors is exact for an affine warp, so level 2 returns
@@ -744,7 +792,8 @@ START_TEST(step_cap_not_converged)
             /* with the default cap the same sample converges */
             tc_result rd = apply_ok(c, 3, solver, 0, in);
             ck_assert_msg(!(rd.flags & TC_FLAG_NOT_CONVERGED) && rd.level == 3,
-                          "solver %d sample %d: default cap did not converge (flags %u)", solver, s, rd.flags);
+                          "solver %d sample %d: default cap did not converge (flags %u, %d steps, residual %.3g)",
+                          solver, s, rd.flags, rd.steps, rd.residual);
         }
         ck_assert_msg(nc > 0, "solver %d: one step never reported non-convergence", solver);
     }
@@ -910,6 +959,7 @@ static Suite *calib_suite(void)
     add_case(s, "rigid_only_grid", rigid_only_grid);
     add_case(s, "regions", regions);
     add_case(s, "level2_continuity", level2_continuity);
+    add_case(s, "level2_continuous_through_shell", level2_continuous_through_shell);
     add_case(s, "affine_warp_exact", affine_warp_exact);
     add_case(s, "poly_warp_level3_exact", poly_warp_level3_exact);
     add_case(s, "level3_beats_level2_smooth", level3_beats_level2_smooth);

@@ -210,7 +210,7 @@ START_TEST(simplex_matches_svd_on_noisy_data)
         double ca = cost(a.R, a.t, NPTS, trk, cor), cb = cost(b.R, b.t, NPTS, trk, cor);
         ck_assert_msg(fabs(ca - cb) <= 1e-8 * ca, "trial %d: svd cost %.15g, simplex cost %.15g", trial, ca, cb);
         double dR = mat_maxdiff(a.R, b.R);
-        ck_assert_msg(dR < 1e-7, "trial %d: |R_svd - R_simplex| = %.3g", trial, dR);
+        ck_assert_msg(dR < 1e-8, "trial %d: |R_svd - R_simplex| = %.3g", trial, dR);
         /* local optimality of the SVD answer */
         for (int ax = 0; ax < 3; ax++)
             for (int sgn = -1; sgn <= 1; sgn += 2) {
