@@ -251,7 +251,10 @@ static void open_port(tcd_devmgr *dm, int64_t now_ns)
 {
     char why[TCT_ERR_MAX];
     int baud = dm->spec.baud ? dm->spec.baud : dm->spec.kind == TCD_DEV_FLOCK ? 38400 : 115200;
-    int rc = tct_open(dm->spec.path, baud, dm->spec.transport, &dm->port, why, sizeof why);
+    int kind = dm->spec.transport == TCD_TRANSPORT_TTY          ? TCT_KIND_TTY
+               : dm->spec.transport == TCD_TRANSPORT_SERIALPORT ? TCT_KIND_SERIALPORT
+                                                                : TCT_KIND_AUTO;
+    int rc = tct_open(dm->spec.path, baud, kind, &dm->port, why, sizeof why);
     if (rc != TCT_OK) {
         dm->port = NULL;
         if (rc == TCT_ERR_BUSY && !dm->failing && dm->attempts == 0) {

@@ -1,4 +1,5 @@
 /* main — trackcald: command line, configuration, start-up, exit. */
+#include "daemon/calhold.h"
 #include "daemon/config.h"
 #include "daemon/loop.h"
 #include "daemon/log.h"
@@ -7,6 +8,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #define DEFAULT_CONFIG "/etc/trackcald.conf"
@@ -57,6 +59,35 @@ static int load_config_file(const char *path, int explicit_path, tcd_config *cfg
     int rc = tcd_config_parse(text, len, path, cfg, err, errlen);
     free(text);
     return rc;
+}
+
+/* $JOURNAL_STREAM is "DEV:INODE" of the journal stream systemd connected stderr to; trust it
+ * only if stderr is still that stream (not redirected by a wrapper). */
+static int stderr_is_journal(void)
+{
+    const char *js = getenv("JOURNAL_STREAM");
+    unsigned long long dev, ino;
+    struct stat st;
+    if (!js || sscanf(js, "%llu:%llu", &dev, &ino) != 2 || fstat(STDERR_FILENO, &st) < 0)
+        return 0;
+    return (unsigned long long)st.st_dev == dev && (unsigned long long)st.st_ino == ino;
+}
+
+/* --check-config also loads the calibration file, so a bad blob is found before a restart. */
+static int check_calibration(const tcd_config *cfg)
+{
+    if (!cfg->calibration[0])
+        return 0;
+    tcd_calhold h;
+    char err[400];
+    if (tcd_calhold_init(&h, cfg, err, sizeof err) < 0) {
+        fprintf(stderr, "trackcald: calibration: %s\n", err);
+        tcd_calhold_fini(&h);
+        return -1;
+    }
+    printf("  calibration %s: id %08x (%s)\n", cfg->calibration, h.id, h.name);
+    tcd_calhold_fini(&h);
+    return 0;
 }
 
 struct override {
@@ -184,7 +215,7 @@ int main(int argc, char **argv)
     }
 
     /* Under systemd stderr goes to the journal: use <N> prefixes instead of names. */
-    int sd = getenv("JOURNAL_STREAM") != NULL || getenv("NOTIFY_SOCKET") != NULL;
+    int sd = stderr_is_journal() || getenv("NOTIFY_SOCKET") != NULL;
     tcd_daemon d;
     memset(&d, 0, sizeof d);
     tcd_config_defaults(&d.cfg);
@@ -203,6 +234,10 @@ int main(int argc, char **argv)
                d.cfg.calibration[0] ? d.cfg.calibration : "none", d.cfg.level,
                d.cfg.unix_path[0] ? d.cfg.unix_path : "none", d.cfg.udp_host[0] ? d.cfg.udp_host : "none",
                d.cfg.udp_host[0] ? ":" : "", d.cfg.udp_host[0] ? d.cfg.udp_port : 0);
+        if (check_calibration(&d.cfg) < 0) {
+            fprintf(stderr, "trackcald: configuration invalid\n");
+            return 1;
+        }
         return 0;
     }
     tcd_log_init(d.cfg.log_level, sd);

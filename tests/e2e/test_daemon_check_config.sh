@@ -37,6 +37,19 @@ rc=0
 rc=0
 "$BIN/trackcald" --check-config --config "$WORK/good.conf" --device sim: 2>"$WORK/err" || rc=$?
 [ "$rc" -eq 1 ] && grep -q -- "--device" "$WORK/err" || fail "bad --device accepted"
+# The calibration file is loaded too: a good blob is reported with its id, a corrupt one fails.
+if [ -x "$BIN/tcal-sim" ] && [ -x "$BIN/tcal-build" ]; then
+    "$BIN/tcal-sim" grid clean --samples 3 -o "$WORK/g.csv"
+    "$BIN/tcal-build" -q "$WORK/g.csv" -o "$WORK/c.tcal"
+    id=$("$BIN/tcal-build" --info "$WORK/c.tcal" | awk '$1 == "id" {print $2}')
+    "$BIN/trackcald" --check-config --config "$WORK/good.conf" --calibration "$WORK/c.tcal" >"$WORK/out" \
+        || fail "good calibration rejected"
+    grep -q "id $id" "$WORK/out" || fail "calibration id not reported: $(cat "$WORK/out")"
+    head -c 5000 "$WORK/c.tcal" >"$WORK/bad.tcal"
+    rc=0
+    "$BIN/trackcald" --check-config --config "$WORK/good.conf" --calibration "$WORK/bad.tcal" >/dev/null 2>"$WORK/err" || rc=$?
+    [ "$rc" -eq 1 ] && grep -q "bad.tcal" "$WORK/err" || fail "truncated calibration accepted: $(cat "$WORK/err")"
+fi
 rc=0
 "$BIN/trackcald" --bogus 2>/dev/null || rc=$?
 [ "$rc" -eq 2 ] || fail "unknown option gave exit $rc, wanted 2"
