@@ -1,0 +1,363 @@
+/*
+ * gen_corpus — writes the binary seed corpora of tests/fuzz/corpus/ with the project's
+ * own code, so the seeds are real sessions rather than hand-made bytes:
+ *   flock/, fastrak/           device output captured from the emulator after the
+ *                              daemon's start-up state machine brought it up
+ *   devemu_flock/, devemu_fastrak/   the host bytes of those same sessions
+ *   proto/                     every message type from tcw_encode, single and batched
+ *   scene/                     the bundled scene texts
+ * Each file starts with the harness's header bytes (see each fuzz_<name>.c).
+ * Usage: gen_corpus OUTDIR   (tests/fuzz/gen-corpus runs it; the text corpora come
+ * from the tools and etc/ there).
+ */
+#include "devices/fastrak.h"
+#include "devices/flock.h"
+#include "physics/scene.h"
+#include "sim/devemu_fastrak.h"
+#include "sim/devemu_flock.h"
+#include "trackcal/proto.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+
+#define CAP 8192
+
+static const char *outdir;
+
+static void put(const char *sub, const char *name, const uint8_t *hdr, size_t nh, const uint8_t *b,
+                size_t n)
+{
+    char path[512];
+    snprintf(path, sizeof path, "%s/%s", outdir, sub);
+    mkdir(path, 0755);
+    snprintf(path, sizeof path, "%s/%s/%s", outdir, sub, name);
+    FILE *f = fopen(path, "wb");
+    if (!f || fwrite(hdr, 1, nh, f) != nh || (n && fwrite(b, 1, n, f) != n) || fclose(f) != 0) {
+        fprintf(stderr, "gen_corpus: cannot write %s\n", path);
+        exit(1);
+    }
+}
+
+static int sample(void *ctx, int sensor, int64_t t_ns, tc_pose *out_truth, tc_pose *out_reported)
+{
+    double s = (double)(t_ns % 1000000000) * 1e-9;
+    tc_pose p = {{8.0 + 2 * sensor, 4.0 * sin(6.28 * s), -3.0 + s}, {cos(s), 0.3 * sin(s), sin(s), 0.0}};
+    double n = sqrt(p.q.w * p.q.w + p.q.x * p.q.x + p.q.y * p.q.y + p.q.z * p.q.z);
+    p.q.w /= n, p.q.x /= n, p.q.y /= n, p.q.z /= n;
+    *out_truth = p;
+    *out_reported = p;
+    return 0;
+}
+
+typedef struct {
+    uint8_t host[CAP], dev[CAP];
+    size_t nhost, ndev;
+} session;
+
+static void append(uint8_t *dst, size_t *n, const uint8_t *src, size_t k)
+{
+    if (k > CAP - *n)
+        k = CAP - *n;
+    memcpy(dst + *n, src, k);
+    *n += k;
+}
+
+/* Bring an emulated flock up with the daemon's start-up machine, then stream ms ms. */
+static int flock_session(const tcd_flock_cfg *dc, const tcsim_flock_cfg *ec, int ms, session *s)
+{
+    static tcsim_flock_emu emu;
+    static tcsim_out out;
+    tcd_flock_timing t;
+    tcd_flock_timing_fast(&t);
+    tcd_flock_startup sm;
+    char err[200];
+    int64_t now = 1000000000;
+    memset(s, 0, sizeof *s);
+    if (tcd_flock_startup_init(&sm, dc, &t) != 0 || tcsim_flock_emu_init(&emu, ec, now, err, sizeof err) != 0)
+        return -1;
+    uint8_t rx[CAP];
+    size_t nrx = 0;
+    int r = TCD_STEP_RUNNING;
+    for (int it = 0; it < 200000 && r == TCD_STEP_RUNNING; it++) {
+        tcd_action a;
+        r = tcd_flock_startup_step(&sm, now, rx, nrx, &a);
+        nrx = 0;
+        if (a.rts == TCD_RTS_ON) {
+            tcd_flock_startup_no_rts(&sm); /* a pty has no modem lines */
+            continue;
+        }
+        tcsim_out_clear(&out);
+        if (a.tx_len) {
+            append(s->host, &s->nhost, a.tx, a.tx_len);
+            tcsim_flock_emu_input(&emu, a.tx, a.tx_len, now, sample, NULL, &out);
+        }
+        now += 1000000;
+        tcsim_flock_emu_tick(&emu, now, sample, NULL, &out);
+        append(rx, &nrx, out.buf, out.len);
+    }
+    if (r != TCD_STEP_DONE)
+        return -1;
+    for (int k = 0; k < ms; k++) {
+        tcsim_out_clear(&out);
+        now += 1000000;
+        tcsim_flock_emu_tick(&emu, now, sample, NULL, &out);
+        append(s->dev, &s->ndev, out.buf, out.len);
+    }
+    return 0;
+}
+
+static int fastrak_session(const tcd_fastrak_cfg *dc, const tcsim_fastrak_cfg *ec, int ms, session *s)
+{
+    static tcsim_fastrak_emu emu;
+    static tcsim_out out;
+    tcd_fastrak_timing t;
+    tcd_fastrak_timing_fast(&t);
+    tcd_fastrak_startup sm;
+    char err[200];
+    int64_t now = 1000000000;
+    memset(s, 0, sizeof *s);
+    if (tcd_fastrak_startup_init(&sm, dc, &t) != 0 || tcsim_fastrak_emu_init(&emu, ec, now, err, sizeof err) != 0)
+        return -1;
+    uint8_t rx[CAP];
+    size_t nrx = 0;
+    int r = TCD_STEP_RUNNING;
+    for (int it = 0; it < 200000 && r == TCD_STEP_RUNNING; it++) {
+        tcd_action a;
+        r = tcd_fastrak_startup_step(&sm, now, rx, nrx, &a);
+        nrx = 0;
+        tcsim_out_clear(&out);
+        if (a.tx_len) {
+            append(s->host, &s->nhost, a.tx, a.tx_len);
+            tcsim_fastrak_emu_input(&emu, a.tx, a.tx_len, now, sample, NULL, &out);
+        }
+        now += 1000000;
+        tcsim_fastrak_emu_tick(&emu, now, sample, NULL, &out);
+        append(rx, &nrx, out.buf, out.len);
+    }
+    if (r != TCD_STEP_DONE)
+        return -1;
+    for (int k = 0; k < ms; k++) {
+        tcsim_out_clear(&out);
+        now += 1000000;
+        tcsim_fastrak_emu_tick(&emu, now, sample, NULL, &out);
+        append(s->dev, &s->ndev, out.buf, out.len);
+    }
+    return 0;
+}
+
+static void gen_flock(void)
+{
+    static const struct {
+        int nbirds, erc, range_code;
+        const char *name;
+    } cases[] = {{1, 0, 0, "one-bird"}, {3, 0, 0, "three-birds-group"}, {2, 1, 2, "erc-two-birds"}};
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+        tcd_flock_cfg dc;
+        tcd_flock_cfg_default(&dc);
+        dc.nbirds = cases[i].nbirds;
+        dc.erc = cases[i].erc;
+        dc.group = dc.nbirds > 1 || dc.erc;
+        dc.range_in = cases[i].erc ? 144.0 : 36.0;
+        tcsim_flock_cfg ec;
+        tcsim_flock_cfg_default(&ec);
+        ec.nbirds = dc.nbirds;
+        ec.erc = dc.erc;
+        static session s;
+        if (flock_session(&dc, &ec, 60, &s) != 0) {
+            fprintf(stderr, "gen_corpus: flock %s session failed\n", cases[i].name);
+            exit(1);
+        }
+        uint8_t h[4] = {(uint8_t)((dc.nbirds - 1) | dc.group << 4 | dc.erc << 5 | cases[i].range_code << 6),
+                        (uint8_t)(6u << 5), 0x12, 0x34};
+        put("flock", cases[i].name, h, 4, s.dev, s.ndev);
+        /* The same stream with junk in front and a record cut short in the middle. */
+        static uint8_t mixed[CAP + 64];
+        size_t m = 0;
+        static const uint8_t junk[] = {0x00, 0x7f, 0x41, 0x80, 0x13};
+        memcpy(mixed, junk, sizeof junk);
+        m = sizeof junk;
+        size_t half = s.ndev / 2, cut = half + 5;
+        memcpy(mixed + m, s.dev, half);
+        m += half;
+        if (cut < s.ndev) {
+            memcpy(mixed + m, s.dev + cut, s.ndev - cut);
+            m += s.ndev - cut;
+        }
+        h[1] |= 1u << 4; /* jump check on */
+        char nm[64];
+        snprintf(nm, sizeof nm, "%s-junk", cases[i].name);
+        put("flock", nm, h, 4, mixed, m);
+        uint8_t eh[2] = {(uint8_t)((ec.nbirds - 1) | ec.erc << 5), 0x5a};
+        put("devemu_flock", cases[i].name, eh, 2, s.host, s.nhost);
+    }
+}
+
+static void gen_fastrak(void)
+{
+    for (int n = 1; n <= 4; n += 3) {
+        tcd_fastrak_cfg dc;
+        tcd_fastrak_cfg_default(&dc);
+        dc.nstations = n;
+        tcsim_fastrak_cfg ec;
+        tcsim_fastrak_cfg_default(&ec);
+        ec.nstations = n;
+        static session s;
+        if (fastrak_session(&dc, &ec, 60, &s) != 0) {
+            fprintf(stderr, "gen_corpus: fastrak %d-station session failed\n", n);
+            exit(1);
+        }
+        char nm[64];
+        uint8_t h[4] = {(uint8_t)((n - 1) | 6u << 3), 0, 0x43, 0x21};
+        snprintf(nm, sizeof nm, "stations-%d", n);
+        put("fastrak", nm, h, 4, s.dev, s.ndev);
+        /* A status letter in one record, and a stray byte in front. */
+        static uint8_t mixed[CAP + 8];
+        mixed[0] = '0';
+        memcpy(mixed + 1, s.dev, s.ndev);
+        if (s.ndev > 2)
+            mixed[1 + 2] = 'E';
+        h[0] |= 1u << 2;
+        snprintf(nm, sizeof nm, "stations-%d-status-junk", n);
+        put("fastrak", nm, h, 4, mixed, s.ndev + 1);
+        uint8_t eh[2] = {(uint8_t)(n - 1), 0x77};
+        snprintf(nm, sizeof nm, "stations-%d", n);
+        put("devemu_fastrak", nm, eh, 2, s.host, s.nhost);
+    }
+}
+
+static size_t enc(const tcw_msg *m, uint8_t *buf, size_t cap)
+{
+    size_t n = 0;
+    if (tcw_encode(m, buf, cap, &n) != TCW_OK) {
+        fprintf(stderr, "gen_corpus: cannot encode %s\n", tcw_type_name(m->type));
+        exit(1);
+    }
+    return n;
+}
+
+static void gen_proto(void)
+{
+    static const uint16_t types[] = {TCW_HELLO, TCW_ERROR, TCW_ACK, TCW_POSE, TCW_STATUS, TCW_SUBSCRIBE,
+                                     TCW_CHALLENGE, TCW_SUBSCRIBE_CONFIRM, TCW_SUBSCRIBED, TCW_UNSUBSCRIBE,
+                                     TCW_RELOAD, TCW_GET_STATUS, TCW_SET_LEVEL};
+    uint8_t all[CAP];
+    size_t nall = 0;
+    uint8_t seed = 0x3c;
+    for (size_t i = 0; i < sizeof types / sizeof types[0]; i++) {
+        tcw_msg m;
+        tcw_msg_init(&m, types[i], (uint32_t)(100 + i));
+        switch (types[i]) {
+        case TCW_HELLO:
+            m.u.hello.caps = TCW_CAP_RAW | TCW_CAP_CONTROL;
+            m.u.hello.max_lease_ms = 30000;
+            snprintf(m.u.hello.version, sizeof m.u.hello.version, "trackcald 0.1.0");
+            snprintf(m.u.hello.node, sizeof m.u.hello.node, "lab-pc");
+            break;
+        case TCW_ERROR:
+            m.u.error.code = TCW_E_FULL;
+            m.u.error.about_type = TCW_SUBSCRIBE;
+            m.u.error.about_seq = 7;
+            snprintf(m.u.error.text, sizeof m.u.error.text, "subscriber table full");
+            break;
+        case TCW_ACK:
+            m.u.ack.about_type = TCW_RELOAD;
+            m.u.ack.about_seq = 3;
+            break;
+        case TCW_POSE:
+            m.u.pose.frame = 42;
+            m.u.pose.sensor = 1;
+            m.u.pose.level = 3;
+            m.u.pose.region = 1;
+            m.u.pose.flags = TCW_PF_FRAME_END | TCW_PF_RAW;
+            m.u.pose.t_device_us = 123456;
+            m.u.pose.t_mono_ns = 5000000000;
+            m.u.pose.t_real_ns = 1700000000000000000;
+            m.u.pose.pose = (tc_pose){{1.5, -2.25, 10.0}, {0.5, 0.5, 0.5, 0.5}};
+            m.u.pose.raw = (tc_pose){{1.0, -2.0, 9.5}, {1, 0, 0, 0}};
+            break;
+        case TCW_STATUS:
+            m.u.status.state = TCW_DEV_STREAMING;
+            m.u.status.level = 2;
+            m.u.status.nsensors = 2;
+            m.u.status.calib_id = 0xdeadbeef;
+            m.u.status.records_ok = 1000;
+            m.u.status.rate_hz = 120.0;
+            snprintf(m.u.status.units, sizeof m.u.status.units, "in");
+            snprintf(m.u.status.calib_name, sizeof m.u.status.calib_name, "lab.tcal");
+            snprintf(m.u.status.device, sizeof m.u.status.device, "fastrak /dev/ttyUSB0");
+            snprintf(m.u.status.state_text, sizeof m.u.status.state_text, "streaming");
+            snprintf(m.u.status.version, sizeof m.u.status.version, "trackcald 0.1.0");
+            break;
+        case TCW_SUBSCRIBE:
+            m.u.subscribe.lease_ms = 10000;
+            m.u.subscribe.options = TCW_OPT_RAW | TCW_OPT_STATUS;
+            m.u.subscribe.nonce = 0x0102030405060708u;
+            break;
+        case TCW_CHALLENGE:
+            m.u.challenge.nonce = 0x0102030405060708u;
+            m.u.challenge.cookie = 0x1122334455667788u;
+            break;
+        case TCW_SUBSCRIBE_CONFIRM:
+            m.u.confirm.lease_ms = 10000;
+            m.u.confirm.options = TCW_OPT_STATUS;
+            m.u.confirm.nonce = 0x0102030405060708u;
+            m.u.confirm.cookie = 0x1122334455667788u;
+            break;
+        case TCW_SUBSCRIBED:
+            m.u.subscribed.lease_ms = 10000;
+            m.u.subscribed.options = TCW_OPT_STATUS;
+            m.u.subscribed.nonce = 0x0102030405060708u;
+            break;
+        case TCW_UNSUBSCRIBE:
+            m.u.unsubscribe.cookie = 0x1122334455667788u;
+            break;
+        case TCW_SET_LEVEL:
+            m.u.set_level.level = 2;
+            break;
+        default:
+            break;
+        }
+        uint8_t b[TCW_MAX_MSG_LEN];
+        size_t n = enc(&m, b, sizeof b);
+        char nm[64];
+        snprintf(nm, sizeof nm, "%s", tcw_type_name(types[i]));
+        for (char *c = nm; *c; c++)
+            *c = (char)(*c == '_' ? '-' : *c >= 'A' && *c <= 'Z' ? *c + 32 : *c);
+        put("proto", nm, &seed, 1, b, n);
+        append(all, &nall, b, n);
+        if (types[i] == TCW_POSE) {
+            m.u.pose.flags = 0; /* without the raw pose */
+            n = enc(&m, b, sizeof b);
+            put("proto", "pose-noraw", &seed, 1, b, n);
+        }
+    }
+    put("proto", "all-types-batched", &seed, 1, all, nall);
+}
+
+static void gen_scenes(void)
+{
+    const char *const *names = tcp_scene_builtin_names();
+    for (int i = 0; names[i]; i++) {
+        const char *t = tcp_scene_builtin_text(names[i]);
+        if (t)
+            put("scene", names[i], (const uint8_t *)"", 0, (const uint8_t *)t, strlen(t));
+    }
+}
+
+int main(int argc, char **argv)
+{
+    if (argc != 2) {
+        fprintf(stderr, "usage: gen_corpus OUTDIR\n");
+        return 2;
+    }
+    outdir = argv[1];
+    mkdir(outdir, 0755);
+    gen_flock();
+    gen_fastrak();
+    gen_proto();
+    gen_scenes();
+    return 0;
+}
