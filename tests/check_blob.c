@@ -593,6 +593,62 @@ START_TEST(mutations_with_valid_crc_never_crash)
 }
 END_TEST
 
+/* Finite but absurd values (1e300, -1e300, 1e-300) where validation can only check
+ * finiteness: spline coefficients, the affine map, barycentric maps, error vectors, the
+ * voxel box. A blob like that may load; applying it must stay defined (no crash, no
+ * out-of-range conversion: run under UBSan too) and return TC_OK. */
+START_TEST(absurd_finite_values_stay_defined)
+{
+    tc_calib *c = build(NULL, 1);
+    uint8_t *buf;
+    size_t len;
+    save_ok(c, &buf, &len);
+    tc_calib_destroy(c);
+    section s[32];
+    int ns = sections(buf, len, s, 32);
+    const section *sp0 = find(s, ns, "SPLN", 0), *sp1 = find(s, ns, "SPLN", 1), *sp2 = find(s, ns, "SPLN", 2);
+    const section *af = find(s, ns, "AFFN", 0), *me = find(s, ns, "MESH", 0);
+    size_t nverts = 9 * 7 * 5, ntets = 5 * 8 * 6 * 4;
+    size_t bary_at = me->off + 24 + 8 * 10 * nverts + 4 + 16 * ntets;
+    size_t vbox_at = bary_at + 8 * 12 * ntets + ntets + 4 * ntets; /* vlo[3], vinv[3] */
+    size_t at[] = {sp0->off + 28,         sp0->off + 28 + 8 * 64 * 3 * 20 + 8 * 5, sp1->off + 28 + 8 * 77,
+                   sp2->off + 28 + 8 * 3, af->off, af->off + 8 * 9, af->off + 8 * 12, af->off + 8 * 21,
+                   bary_at,               bary_at + 8 * 12 * 400 + 8 * 9, me->off + 24 + 8 * 3 * nverts + 8 * 100,
+                   vbox_at,               vbox_at + 8 * 3, vbox_at + 8 * 5};
+    const double vals[] = {1e300, -1e300, 1e-300, 1e18};
+    tc_pose smp[40];
+    make_samples(smp, 40);
+    uint8_t *b = malloc(len);
+    int loaded = 0;
+    for (size_t i = 0; i < sizeof at / sizeof at[0]; i++)
+        for (size_t k = 0; k < sizeof vals / sizeof vals[0]; k++) {
+            memcpy(b, buf, len);
+            memcpy(b + at[i], &vals[k], 8);
+            fix_crc(b, len);
+            if (refused(b, len, NULL))
+                continue;
+            tc_calib *l = NULL;
+            ck_assert_int_eq(tc_calib_load(b, len, &l, NULL, NULL, 0), TC_OK);
+            loaded++;
+            for (int j = 0; j < 40; j++)
+                for (int level = 1; level <= 3; level++)
+                    for (int solver = 0; solver <= 1; solver++) {
+                        tc_apply_options o;
+                        tc_apply_options_default(l, &o);
+                        o.level = level;
+                        o.solver = solver;
+                        o.max_steps = solver ? 200 : 20;
+                        tc_result r;
+                        ck_assert_int_eq(tc_calib_apply(l, &o, &smp[j], &r), TC_OK);
+                    }
+            tc_calib_destroy(l);
+        }
+    ck_assert_int_gt(loaded, 0);
+    free(b);
+    free(buf);
+}
+END_TEST
+
 /* Tiny or absent error buffers are handled. */
 START_TEST(small_error_buffer)
 {
@@ -627,6 +683,7 @@ static Suite *blob_suite(void)
     add_case(s, "magic_version_lengths_nan", magic_version_lengths_nan);
     add_case(s, "unknown_section_and_minor_version_accepted", unknown_section_and_minor_version_accepted);
     add_case(s, "mutations_with_valid_crc_never_crash", mutations_with_valid_crc_never_crash);
+    add_case(s, "absurd_finite_values_stay_defined", absurd_finite_values_stay_defined);
     add_case(s, "small_error_buffer", small_error_buffer);
     return s;
 }
