@@ -140,6 +140,35 @@ START_TEST(test_simplex_recovers_u)
 }
 END_TEST
 
+START_TEST(test_simplex_default_cap)
+{
+    /* max_steps 0 selects TC_SIMPLEX_DEFAULT_STEPS, which must let the simplex meet the
+     * pipeline's tolerances from a level-2-like start nearly always */
+    tc_tricubic sp;
+    warped_grid(77, 0.3, &sp);
+    tc_inverse_params prm = {0, 1e-9, 1e-9 * SPACING, 1e-6};
+    unsigned long long seed = 12;
+    int conv = 0, total = 400;
+    for (int q = 0; q < total; q++) {
+        double u[3], u0[3];
+        for (int a = 0; a < 3; a++) {
+            u[a] = urange(&seed, 0, sp.dim[a] - 1);
+            u0[a] = u[a] + urange(&seed, -0.05, 0.05);
+        }
+        tc_inverse_result r;
+        ck_assert_int_eq(tc_inverse_simplex(&sp, s_at(&sp, u), u0, &prm, &r), TC_OK);
+        ck_assert_int_le(r.steps, TC_SIMPLEX_DEFAULT_STEPS);
+        if (r.converged) {
+            conv++;
+            for (int a = 0; a < 3; a++)
+                ck_assert_double_eq_tol(r.uvw[a], u[a], 1e-8);
+        }
+    }
+    ck_assert_int_ge(conv, total * 98 / 100);
+    tc_tricubic_fini(&sp);
+}
+END_TEST
+
 START_TEST(test_simplex_near_faces)
 {
     /* Roots just inside a face, starts clamped onto it: a simplex projected flat onto the
@@ -385,6 +414,7 @@ int main(void)
     tcase_set_timeout(tc, 20);
     tcase_add_test(tc, test_newton_recovers_u);
     tcase_add_test(tc, test_simplex_recovers_u);
+    tcase_add_test(tc, test_simplex_default_cap);
     tcase_add_test(tc, test_simplex_near_faces);
     tcase_add_test(tc, test_step_cap_reported);
     tcase_add_test(tc, test_newton_residual_monotone);

@@ -15,9 +15,9 @@ typedef struct {
 
 /* Stopping test: parameter step < ptol (cells) and residual < rtol (position units), or the
  * residual < rtol * 1e-3. Newton: ptol 1e-7 (or less), rtol 1e-9 x cell size; it meets that
- * in ~3 steps from 0.05 cell. The simplex needs ~110 steps for those values; with ptol 1e-5
- * and rtol 1e-5 x cell it stops after ~57 and still agrees with Newton to 1e-4 cell
- * (bench/bench_level3). */
+ * in ~3 steps from 0.05 cell. The simplex needs ~112 steps for those values; with ptol 1e-5
+ * and rtol 1e-5 x cell it stops after ~59 (>= 99% within a cap of 80) and still agrees with
+ * Newton to 1e-4 cell (bench/bench_level3). */
 typedef struct {
     int max_steps;
     double ptol;
@@ -26,12 +26,13 @@ typedef struct {
 } tc_inverse_params;
 
 #define TC_NEWTON_DEFAULT_STEPS 20
-/* Simplex: the smallest cap at which >= 99% of samples meet the stopping test at the
- * pipeline's tolerances (ptol 1e-9, rtol 1e-9 x cell), measured by bench/bench_level3 on a
- * warped 7x5x3 grid from starts 0.05 cell off: 135 (mean 113 steps, 100% at 200). Agreement
+/* Simplex: the smallest cap (in steps of 25) at which >= 99% of samples meet the stopping
+ * test at the pipeline's tolerances (ptol 1e-9, rtol 1e-9 x cell), measured with
+ * bench/bench_level3's sampling on six warped 7x5x3 grids from starts 0.05 cell off: at 150
+ * 99.8-99.9% (135: 98.7-99.0%, 200: >= 99.995%); mean 112 steps whatever the cap. Agreement
  * with Newton to 1e-4 cell alone is reached at 55, but then no sample meets the test, and
  * the pipeline would flag every one not converged and fall back to level 2. */
-#define TC_SIMPLEX_DEFAULT_STEPS 135
+#define TC_SIMPLEX_DEFAULT_STEPS 150
 
 /* Both: prm->max_steps <= 0 means the solver's default cap. uvw0 is clamped into the box
  * first. Return TC_OK (the outcome is in out) or TC_ERR_ARG (NULL pointer, ncomp != 3,
