@@ -75,8 +75,8 @@ int tc_tetmesh_from_vertices(const int ext_dim[3], int shell, int parity, const 
 /* Tet containing p (barycentric weights >= -tol), or -1. Deterministic: among several
  * containing tets (folded mesh, or p on a shared face), the lowest-index non-inverted one,
  * else the lowest. Gives the same answer as a linear search over all tets for
- * 0 <= tol <= TC_TET_PAD / 4 (tet boxes are padded by TC_TET_PAD of their size in the
- * index). out_w gets the 4 weights. No allocation. */
+ * 0 <= tol <= TC_TET_PAD / 4 (the index pads tet boxes and face planes by TC_TET_PAD; see
+ * voff). out_w gets the 4 weights. No allocation. */
 int tc_tetmesh_locate(const tc_tetmesh *mesh, tc_vec3 p, double tol, double out_w[4]);
 
 /* Correction at p (eq. 6), located with TC_TET_TOL: returns the tet index or -1 (outside:
