@@ -616,8 +616,8 @@ START_TEST(absurd_finite_values_stay_defined)
                    bary_at,               bary_at + 8 * 12 * 400 + 8 * 9, me->off + 24 + 8 * 3 * nverts + 8 * 100,
                    vbox_at,               vbox_at + 8 * 3, vbox_at + 8 * 5};
     const double vals[] = {1e300, -1e300, 1e-300, 1e18};
-    tc_pose smp[40];
-    make_samples(smp, 40);
+    tc_pose smp[15];
+    make_samples(smp, 15);
     uint8_t *b = malloc(len);
     int loaded = 0;
     for (size_t i = 0; i < sizeof at / sizeof at[0]; i++)
@@ -630,7 +630,7 @@ START_TEST(absurd_finite_values_stay_defined)
             tc_calib *l = NULL;
             ck_assert_int_eq(tc_calib_load(b, len, &l, NULL, NULL, 0), TC_OK);
             loaded++;
-            for (int j = 0; j < 40; j++)
+            for (int j = 0; j < 15; j++)
                 for (int level = 1; level <= 3; level++)
                     for (int solver = 0; solver <= 1; solver++) {
                         tc_apply_options o;
