@@ -12,6 +12,8 @@ fails, so the shell tests stay short.
   mcast GROUP PORT --seconds S [--min-poses N]   join a group and check what arrives
   udp-lease HOST PORT --fill N    lease expiry without renewal; ERROR full beyond N subscribers
   hold PATH --seconds S          connect and never read
+  local-ip                       print a non-loopback IPv4 address of this host (or nothing)
+  remote PORT [--expect-allowed] subscribe from that address to a daemon on it
   refused PATH                   expect ERROR full and a hang-up (client table full)
   notify PATH --seconds S --expect READY=1 [--expect ...]   (PATH may start with '@')
   free-port
@@ -426,6 +428,42 @@ def cmd_refused(a):
     print(json.dumps(dict(refused=True)))
 
 
+def local_ipv4():
+    """A non-loopback address of this host, or None (connecting a UDP socket sends nothing)."""
+    try:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.connect(("192.0.2.1", 9))
+        ip = s.getsockname()[0]
+    except OSError:
+        return None
+    return None if ip.startswith("127.") or ip == "0.0.0.0" else ip
+
+
+def cmd_local_ip(a):
+    ip = local_ipv4()
+    print(ip or "")
+
+
+def cmd_remote(a):
+    """Talk to the daemon from a non-loopback source address: with --expect-allowed a
+    SUBSCRIBE is answered; without, nothing is (and control is never answered)."""
+    ip = local_ipv4()
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind((ip, 0))
+    s.connect((ip, a.port))
+    s.send(msg(T_GET_STATUS, 1))
+    if recv_msgs(s, 0.4)[0] is not None:
+        fail("control command answered from a non-loopback address")
+    req = msg(T_SUBSCRIBE, 2, struct.pack(">IIQ", 0, 0, 77) + bytes(16))
+    s.send(req)
+    d, msgs = recv_msgs(s, 0.6)
+    if a.expect_allowed and (d is None or msgs[0][0] != T_CHALLENGE):
+        fail("allowed network not answered")
+    if not a.expect_allowed and d is not None:
+        fail("peer %s outside the allowed networks got an answer" % ip)
+    print(json.dumps(dict(source=ip, answered=d is not None)))
+
+
 def cmd_free_port(a):
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
@@ -465,6 +503,10 @@ def main():
     p.add_argument("path")
     p.add_argument("--seconds", type=float, default=5)
     p.add_argument("--expect", action="append", default=[])
+    sub.add_parser("local-ip")
+    p = sub.add_parser("remote")
+    p.add_argument("port", type=int)
+    p.add_argument("--expect-allowed", action="store_true")
     p = sub.add_parser("refused")
     p.add_argument("path")
     p = sub.add_parser("mcast")
@@ -484,7 +526,8 @@ def main():
     sub.add_parser("free-port")
     a = ap.parse_args()
     {"unix": cmd_unix, "udp": cmd_udp, "udp-abuse": cmd_udp_abuse, "hold": cmd_hold,
-     "notify": cmd_notify, "free-port": cmd_free_port, "udp-lease": cmd_udp_lease, "mcast": cmd_mcast, "refused": cmd_refused}[a.cmd](a)
+     "notify": cmd_notify, "free-port": cmd_free_port, "udp-lease": cmd_udp_lease, "mcast": cmd_mcast, "refused": cmd_refused, "local-ip": cmd_local_ip,
+     "remote": cmd_remote}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -34,6 +34,26 @@ grep -q "lease expired" "$WORK/daemon.log" || fail "no lease-expired log line"
 grep -q "udp subscriber 127.0.0.1:[0-9]* left" "$WORK/daemon.log" || fail "no unsubscribe log line"
 stop_daemon
 
+# Non-loopback peers: ignored unless inside an allowed network; control never from them.
+IP=$($PY local-ip)
+if [ -n "$IP" ]; then
+    RPORT=$($PY free-port)
+    start_daemon --device sim:clean,rate=20 --unix none --udp "$IP:$RPORT"
+    wait_for_log "listening on udp $IP:$RPORT"
+    out=$($PY remote "$RPORT") || fail "not allowed: $out"
+    echo "no allow list: $out"
+    stop_daemon
+    printf '[unix]\nsocket = none\n[udp]\nlisten = %s:%s\nallow = 10.255.255.0/24, %s/32\n' "$IP" "$RPORT" "$IP" >"$WORK/allow.conf"
+    "$BIN/trackcald" --config "$WORK/allow.conf" --device sim:clean,rate=20 2>>"$WORK/daemon.log" &
+    DAEMON_PID=$!
+    for _ in $(seq 100); do [ "$(grep -c "listening on udp $IP:$RPORT" "$WORK/daemon.log")" -ge 2 ] && break; sleep 0.05; done
+    out=$($PY remote "$RPORT" --expect-allowed) || fail "allowed: $out"
+    echo "allowed: $out"
+    stop_daemon
+else
+    echo "allow-list part skipped: no non-loopback IPv4 address"
+fi
+
 # Multicast output (needs a route for 224.0.0.0/4, e.g. a default route; skipped without one).
 if ip route get 239.255.42.1 >/dev/null 2>&1; then
     MPORT=$($PY free-port)
