@@ -117,6 +117,47 @@ leftover=$(find "$T" -name '*.tmp*')
 [ -z "$leftover" ] || fail "temporary files left: $leftover"
 ok atomic
 
+# ---- options reach the blob; existing level/region/flags columns are replaced ----
+"$BIN/tcal-build" -q "$T/grid.csv" -o "$T/opt.tcal" --tets A --no-shell --end natural --solver simplex \
+    --max-steps 300 --position trilinear --orientation trilinear || fail "build with options"
+info=$("$BIN/tcal-build" --info "$T/opt.tcal")
+grep -q "^level 2  *tetrahedrization A, shell off" <<<"$info" || fail "info: tets/shell: $info"
+grep -q "^level 3  *natural spline, solver simplex (cap 300), position trilinear, orientation trilinear" <<<"$info" ||
+    fail "info: level 3 options: $info"
+"$BIN/tcal-eval" --json "$T/opt.tcal" "$T/test.csv" >"$T/opt.json" || fail "eval of the option blob"
+python3 -c 'import json,sys; e=json.load(open(sys.argv[1])); assert e["solver"]=="simplex" and e["max_steps"]==300, e' \
+    "$T/opt.json" || fail "eval does not use the blob's solver and cap"
+"$BIN/tcal-eval" --json --solver newton "$T/opt.tcal" "$T/test.csv" >"$T/opt2.json" || fail "eval --solver"
+python3 -c 'import json,sys; e=json.load(open(sys.argv[1])); assert e["solver"]=="newton", e' "$T/opt2.json" ||
+    fail "eval --solver newton ignored"
+printf 'flags,x,y,z,qw,qx,qy,qz,level\nold,1,2,3,1,0,0,0,old\n' >"$T/has-cols.csv"
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/has-cols.csv" >"$T/has-cols-out.csv" || fail "apply with level/flags columns"
+head -n 1 "$T/has-cols-out.csv" | grep -qx 'flags,x,y,z,qw,qx,qy,qz,level,region' ||
+    fail "existing columns not replaced in place: $(head -n 1 "$T/has-cols-out.csv")"
+grep -q ',old' "$T/has-cols-out.csv" && fail "old level/flags values kept"
+ok options
+
+# ---- a position-only grid; a grid without q_correct warns ----
+python3 "$GEN" --dims 4 3 2 --grid "$T/noori.csv" --no-orientation || fail "generator"
+"$BIN/tcal-build" -q "$T/noori.csv" -o "$T/noori.tcal" || fail "build position-only"
+"$BIN/tcal-build" --info "$T/noori.tcal" | grep -q "position only" || fail "info: position only"
+"$BIN/tcal-eval" --json "$T/noori.tcal" "$T/test.csv" >"$T/noori.json" || fail "eval position-only"
+python3 -c 'import json,sys; e=json.load(open(sys.argv[1])); assert all("orientation_deg" not in l for l in e["levels"]), e' \
+    "$T/noori.json" || fail "orientation statistics for a position-only calibration"
+"$BIN/tcal-apply" "$T/noori.tcal" -i "$T/samples.csv" -o "$T/noori-out.csv" || fail "apply position-only"
+python3 - "$T/noori-out.csv" <<'EOF2' || fail "position-only apply flags"
+import csv, sys
+rows = list(csv.reader(open(sys.argv[1], newline="")))
+h = rows[0]
+assert all(int(r[h.index("flags")]) & 8 for r in rows[1:])  # TC_FLAG_NO_ORIENTATION
+EOF2
+python3 "$GEN" --dims 4 3 2 --grid "$T/noqc.csv" --no-q-correct || fail "generator"
+"$BIN/tcal-build" "$T/noqc.csv" -o "$T/noqc.tcal" --rigid simplex >/dev/null 2>"$T/err" ||
+    fail "build without q_correct"
+grep -q "warning: .*q_correct" "$T/err" || fail "no warning for a missing q_correct: $(cat "$T/err")"
+"$BIN/tcal-build" --info "$T/noqc.tcal" | grep -q "^level 1  *simplex;" || fail "info: rigid method simplex"
+ok position-only
+
 # ---- usage ----
 for t in tcal-build tcal-eval tcal-apply; do
     out=$("$BIN/$t" --help 2>/dev/null); rc=$?
