@@ -128,6 +128,8 @@ START_TEST(test_sections_optional)
     ck_assert_str_eq(c.unix_path, "");
     ck_assert_str_eq(c.udp_host, "127.0.0.1");
     ck_assert_int_eq(c.udp_port, 7000);
+    ck_assert_msg(parse("calibration = /x.tcal\n", &c) == 0, "%s", err);
+    ck_assert_str_eq(c.calibration, "/x.tcal");
     /* comments, quotes, CRLF, spaces around [ section ] */
     ck_assert_msg(parse("[ calibration ]\r\nfile = \"/a b/c.tcal\"   # trailing comment\r\n", &c) == 0, "%s", err);
     ck_assert_str_eq(c.calibration, "/a b/c.tcal");
@@ -380,6 +382,45 @@ START_TEST(test_shipped_example)
 }
 END_TEST
 
+/* Hostile text: random mixes of the grammar's own characters and junk never crash the parser,
+ * and every rejection names the file (and a line, unless it is a cross-key check). */
+START_TEST(test_random_text)
+{
+    static const char alphabet[] = "[]=#;\" \t\n\r\x01\xff.,:/-+0123456789abcdefghijklmnopqrstuvwxyz_";
+    static const char *const words[] = {"device", "watchdog", "level", "[udp]", "[device]", "sim:",
+                                        "flock:", "allow", "listen", "=", "\n", "none", "1e309", "0x10"};
+    uint64_t x = 0x9e3779b97f4a7c15ULL;
+    for (int iter = 0; iter < 3000; iter++) {
+        char text[600];
+        size_t n = 0;
+        while (n < sizeof text - 16) {
+            x ^= x << 13, x ^= x >> 7, x ^= x << 17;
+            if ((x & 3) == 0) {
+                const char *w = words[(x >> 8) % (sizeof words / sizeof words[0])];
+                size_t wl = strlen(w);
+                memcpy(text + n, w, wl);
+                n += wl;
+            } else {
+                text[n++] = alphabet[(x >> 8) % (sizeof alphabet - 1)];
+            }
+            if (((x >> 20) & 63) == 0)
+                break;
+        }
+        tcd_config c;
+        tcd_config_defaults(&c);
+        err[0] = '\0';
+        int rc = tcd_config_parse(text, n, "t.conf", &c, err, sizeof err);
+        ck_assert(rc == 0 || rc == -1);
+        if (rc < 0)
+            ck_assert_msg(strncmp(err, "t.conf:", 7) == 0, "message without the file name: '%s'", err);
+        text[n] = '\0';
+        tcd_device_spec d;
+        rc = tcd_device_spec_parse(text, &d, err, sizeof err);
+        ck_assert(rc == 0 || (rc == -1 && err[0]));
+    }
+}
+END_TEST
+
 static Suite *config_suite(void)
 {
     Suite *s = suite_create("config");
@@ -394,6 +435,7 @@ static Suite *config_suite(void)
     tcase_add_test(tc, test_device_spec_roundtrip);
     tcase_add_test(tc, test_cidr_match);
     tcase_add_test(tc, test_shipped_example);
+    tcase_add_test(tc, test_random_text);
     suite_add_tcase(s, tc);
     return s;
 }

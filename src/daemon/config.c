@@ -604,9 +604,9 @@ int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config 
             snprintf(err, errlen, "%s:%d: expected a key before '='", name, lineno);
             return -1;
         }
-        /* Sections are optional: a key outside any section is looked up by name alone,
-         * except that "level" and "file" are ambiguous without one ("level" means the
-         * calibration level at top level, log levels need [log] or "log_level"). */
+        /* Sections are optional: a key outside any section is looked up by name alone.
+         * "level" is in two sections; at top level it is the calibration level, and the
+         * log level is "log_level". "calibration" at top level is [calibration] file. */
         const struct key_def *k = NULL;
         size_t ki = 0;
         for (size_t i = 0; i < NKEYS && !k; i++) {
@@ -620,7 +620,9 @@ int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config 
                 if (keys[i].type == K_LOGLEVEL)
                     k = &keys[i], ki = i;
         if (!k && !section && strcmp(key, "calibration") == 0)
-            k = &keys[4], ki = 4;
+            for (size_t i = 0; i < NKEYS && !k; i++)
+                if (strcmp(keys[i].section, "calibration") == 0 && strcmp(keys[i].key, "file") == 0)
+                    k = &keys[i], ki = i;
         if (!k) {
             const char *home = NULL;
             for (size_t i = 0; i < NKEYS; i++)
