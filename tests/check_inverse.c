@@ -385,6 +385,34 @@ START_TEST(test_outside_box)
 }
 END_TEST
 
+START_TEST(test_flat_spline)
+{
+    /* s constant: J = 0 everywhere and eq. 8 is flat. Both solvers must return (not
+     * converged) rather than spin, even with a ptol that the first simplex meets at once. */
+    double vals[3 * 27];
+    for (int v = 0; v < 27; v++) {
+        vals[3 * v] = 1;
+        vals[3 * v + 1] = 2;
+        vals[3 * v + 2] = 3;
+    }
+    tc_tricubic sp;
+    ck_assert_int_eq(tc_tricubic_build((int[3]){3, 3, 3}, 3, vals, TC_END_NOT_A_KNOT, &sp), TC_OK);
+    tc_inverse_params prm = {0, 10.0, 1e-9, 0.01};
+    double u0[3] = {1, 1, 1};
+    tc_inverse_result r;
+    ck_assert_int_eq(tc_inverse_newton(&sp, tc_v3(0, 0, 0), u0, &prm, &r), TC_OK);
+    ck_assert_int_eq(r.converged, 0);
+    ck_assert_double_eq_tol(r.residual, sqrt(14.0), 1e-12);
+    ck_assert_int_eq(tc_inverse_simplex(&sp, tc_v3(0, 0, 0), u0, &prm, &r), TC_OK);
+    ck_assert_int_eq(r.converged, 0);
+    ck_assert_int_le(r.steps, TC_SIMPLEX_DEFAULT_STEPS);
+    /* and when p is the constant, any point is a root */
+    ck_assert_int_eq(tc_inverse_newton(&sp, tc_v3(1, 2, 3), u0, &prm, &r), TC_OK);
+    ck_assert_int_eq(r.converged, 1);
+    tc_tricubic_fini(&sp);
+}
+END_TEST
+
 START_TEST(test_bad_args)
 {
     tc_tricubic sp, four;
@@ -420,6 +448,7 @@ int main(void)
     tcase_add_test(tc, test_newton_residual_monotone);
     tcase_add_test(tc, test_folded_two_roots);
     tcase_add_test(tc, test_outside_box);
+    tcase_add_test(tc, test_flat_spline);
     tcase_add_test(tc, test_bad_args);
     suite_add_tcase(s, tc);
     SRunner *sr = srunner_create(s);

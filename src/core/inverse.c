@@ -199,7 +199,7 @@ int tc_inverse_simplex(const tc_tricubic *spline, tc_vec3 p, const double uvw0[3
      * simplex flat, and the stopping test (spread and size) can be met a little short of
      * rtol. Both are cured by a fresh simplex at the best point, sized by residual/slope,
      * after a met test or RESTART_CHUNK steps, within the same step cap. */
-    for (int restart = 0; steps < cap; restart++) {
+    while (steps < cap) {
         int used = 0, budget = cap - steps;
         if (budget > RESTART_CHUNK)
             budget = RESTART_CHUNK;
@@ -211,8 +211,8 @@ int tc_inverse_simplex(const tc_tricubic *spline, tc_vec3 p, const double uvw0[3
         steps += used;
         rn = isfinite(fmin) ? sqrt(fmin) : INFINITY;
         converged = (done == 1 && rn < prm->rtol) || rn < prm->rtol * 1e-3;
-        if (converged)
-            break;
+        if (converged || used == 0)
+            break;    /* used == 0: met its test at once, a restart would change nothing */
         restart_step(spline, x, rn, step);
     }
     memcpy(out->uvw, x, sizeof x);
