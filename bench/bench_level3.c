@@ -5,9 +5,9 @@
  *   bench_level3 [--samples N] [--perturb CELLS] [--seed S] [--no-simplex]
  *                [--newton-ptol CELLS] [--simplex-ptol CELLS] [--simplex-rtol CELLS]
  *
- * The solvers' stopping test uses the defaults documented in core/inverse.h, ptol 1e-7 cell
- * and rtol 1e-9 cell (times the 4.1 spacing), margin 0.01 cell; the options change ptol for
- * Newton, ptol and rtol for the simplex.
+ * The solvers get the pipeline's parameters (core/calib.c): ptol 1e-9 cell, rtol 1e-9 cell
+ * (times the 4.1 spacing), margin 1e-6 cell; the options change ptol for Newton, ptol and
+ * rtol for the simplex.
  * Samples: u uniform in the grid's parameter box, p = s(u), start = u + uniform(-d, d) per
  * axis (d = --perturb, default 0.05 cell: typical of level 2's error). Each timed loop runs
  * one untimed warm-up chunk first; times are medians over 10 chunks (the machine may be
@@ -216,7 +216,7 @@ int main(int argc, char **argv)
     int n = 200000;
     double perturb = 0.05;
     int simplex = 1;
-    double sptol = 1e-7, srtol = 1e-9, nptol = 1e-7;
+    double sptol = 1e-9, srtol = 1e-9, nptol = 1e-9;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--samples") && i + 1 < argc)
             n = atoi(argv[++i]);
@@ -289,7 +289,7 @@ int main(int argc, char **argv)
     printf("tricubic eval, 3 components: %.4f (%.4f) us with Jacobian, %.4f (%.4f) us value "
            "only\n", tj, tjb, tv, tvb);
 
-    tc_inverse_params prm = {TC_NEWTON_DEFAULT_STEPS, nptol, 1e-9 * SPACING, 0.01};
+    tc_inverse_params prm = {TC_NEWTON_DEFAULT_STEPS, nptol, 1e-9 * SPACING, 1e-6};
     run_stats nw = run_solver(&b, &ss, tc_inverse_newton, &prm, newton_uvw, NULL);
     printf("newton (cap %d, ptol %.0e cell): %.4f (%.4f) us/sample, converged %.4f%%, mean steps %.2f, max "
            "error vs truth %.2e cell\n", prm.max_steps, prm.ptol, nw.us, nw.us_best, 100 * nw.conv,
