@@ -45,5 +45,12 @@ fi
 wait_for_log "calibration reloaded: .* -> $id_b"
 out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 30 --expect-calib "$id_b") || fail "after good reload: $out"
 echo "good reload: $out"
+
+# SET_LEVEL from a client changes the level every pose carries.
+if [ -x "$BIN/tcal-listen" ]; then
+    "$BIN/tcal-listen" --unix "$SOCK" --set-level 1 --timeout 5 | grep -q "ok: SET_LEVEL" || fail "SET_LEVEL 1 refused"
+    out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 30 --expect-level 1) || fail "after SET_LEVEL 1: $out"
+    wait_for_log "correction level set to 1"
+fi
 stop_daemon
 echo "PASS"

@@ -18,6 +18,14 @@ if [ -x "$BIN/tcal-listen" ]; then
     [ "$sensors" = "1 2 3 " ] || fail "sensors seen: '$sensors', wanted '1 2 3 '"
 fi
 
+# Without a calibration only level 0 exists: SET_LEVEL 2 is refused, the stream stays at 0.
+if [ -x "$BIN/tcal-listen" ]; then
+    rc=0
+    "$BIN/tcal-listen" --unix "$SOCK" --set-level 2 --timeout 5 >"$WORK/setlevel.out" 2>&1 || rc=$?
+    [ "$rc" -ne 0 ] || fail "SET_LEVEL 2 without a calibration succeeded: $(cat "$WORK/setlevel.out")"
+    grep -qi "unsupported\|no calibration" "$WORK/setlevel.out" || fail "unclear refusal: $(cat "$WORK/setlevel.out")"
+fi
+
 # A second daemon on the same socket refuses clearly and leaves the first one's socket alone.
 rc=0
 "$BIN/trackcald" --config "$WORK/empty.conf" --device sim:clean --unix "$SOCK" --udp none 2>"$WORK/second.log" || rc=$?
