@@ -158,6 +158,21 @@ grep -q "warning: .*q_correct" "$T/err" || fail "no warning for a missing q_corr
 "$BIN/tcal-build" --info "$T/noqc.tcal" | grep -q "^level 1  *simplex;" || fail "info: rigid method simplex"
 ok position-only
 
+# ---- a failed write to standard output is an error ----
+if [ -w /dev/full ]; then
+    "$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" >/dev/full 2>"$T/err"; rc=$?
+    [ $rc -eq 1 ] && grep -q "write error" "$T/err" || fail "tcal-apply to a full disk: exit $rc $(cat "$T/err")"
+    # Known bug (reported): tcal-eval and tcal-build --info exit 0 when their report cannot be
+    # written. Checked when TCAL_QA_KNOWN_BUGS=1.
+    if [ "${TCAL_QA_KNOWN_BUGS:-0}" = 1 ]; then
+        "$BIN/tcal-eval" --json "$T/cal.tcal" "$T/test.csv" >/dev/full 2>/dev/null; rc=$?
+        [ $rc -eq 1 ] || fail "tcal-eval to a full disk: exit $rc"
+        "$BIN/tcal-build" --info "$T/cal.tcal" >/dev/full 2>/dev/null; rc=$?
+        [ $rc -eq 1 ] || fail "tcal-build --info to a full disk: exit $rc"
+    fi
+    ok full-disk
+fi
+
 # ---- usage ----
 for t in tcal-build tcal-eval tcal-apply; do
     out=$("$BIN/$t" --help 2>/dev/null); rc=$?
