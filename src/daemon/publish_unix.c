@@ -192,7 +192,8 @@ int tcd_unixpub_create(tcd_daemon *d, tcd_unixpub **out_pub, char *err, size_t e
     int bind_errno = errno;
     umask(old);
     if (rc < 0) {
-        snprintf(err, errlen, "bind %s: %s", sa.sun_path, strerror(bind_errno));
+        snprintf(err, errlen, "bind %s: %s%s", sa.sun_path, strerror(bind_errno),
+                 bind_errno == ENOENT ? " (its directory must exist: systemd creates /run/trackcald)" : "");
         goto fail;
     }
     snprintf(pub->path, sizeof pub->path, "%s", sa.sun_path);
