@@ -492,6 +492,57 @@ START_TEST(regions)
 }
 END_TEST
 
+/* The shell is shell_scale cells thick: 0.8 x scale cells beyond the last layer is in it,
+ * 1.3 x scale cells is outside; along every axis, both directions. */
+START_TEST(shell_thickness)
+{
+    model m;
+    model_init(&m, WARP_FULL, 7, 5, 3);
+    gdata g;
+    gdata_make(&g, &m, 1);
+    static const double scales[] = {1.0, 2.5, 0.4};
+    for (int sc = 0; sc < 3; sc++) {
+        tc_build_options o;
+        tc_build_options_default(&o);
+        o.shell_scale = scales[sc];
+        tc_calib *c = build_ok(&g.grid, &o, NULL);
+        for (int face = 0; face < 6; face++) {
+            int a = face / 2;
+            for (int far = 0; far <= 1; far++) {
+                double u[3] = {3.0, 2.0, 1.0}, d = (far ? 1.3 : 0.8) * scales[sc];
+                u[a] = face % 2 ? m.dim[a] - 1 + d : -d;
+                tc_result r = apply_ok(c, 2, -1, 0, measure(&m, lattice(&m, u[0], u[1], u[2])));
+                int want = far ? TC_REGION_OUTSIDE : TC_REGION_SHELL;
+                ck_assert_msg(r.region == want, "scale %g face %d at %.2f cells: region %d, expected %d", scales[sc],
+                              face, d, r.region, want);
+            }
+        }
+        tc_calib_destroy(c);
+    }
+    gdata_free(&g);
+}
+END_TEST
+
+/* A tracker that lost an axis (all tracked z equal): no usable tetrahedron, refused. */
+START_TEST(flat_tracked_grid_refused)
+{
+    model m;
+    model_init(&m, WARP_FULL, 7, 5, 3);
+    gdata g;
+    gdata_make(&g, &m, 1);
+    for (int v = 0; v < g.n; v++)
+        g.tracked[v].z = 1.0;
+    tc_calib *c = NULL;
+    ck_assert_int_eq(tc_calib_build(&g.grid, NULL, &c, NULL), TC_ERR_GRID);
+    ck_assert_ptr_null(c);
+    /* all tracked points on one line: level 1 is already undefined */
+    for (int v = 0; v < g.n; v++)
+        g.tracked[v] = tc_v3(v, 2.0 * v, -1.0 * v);
+    ck_assert_int_eq(tc_calib_build(&g.grid, NULL, &c, NULL), TC_ERR_GRID);
+    gdata_free(&g);
+}
+END_TEST
+
 /* ---- level-2 continuity: tiny steps across cell boundaries ---- */
 
 START_TEST(level2_continuity)
@@ -958,6 +1009,8 @@ static Suite *calib_suite(void)
     add_case(s, "level0_and_level1", level0_and_level1);
     add_case(s, "rigid_only_grid", rigid_only_grid);
     add_case(s, "regions", regions);
+    add_case(s, "shell_thickness", shell_thickness);
+    add_case(s, "flat_tracked_grid_refused", flat_tracked_grid_refused);
     add_case(s, "level2_continuity", level2_continuity);
     add_case(s, "level2_continuous_through_shell", level2_continuous_through_shell);
     add_case(s, "affine_warp_exact", affine_warp_exact);
