@@ -420,7 +420,8 @@ void tcd_devmgr_service(tcd_devmgr *dm, short revents, int64_t now_ns, tcd_frame
         char why[64];
         snprintf(why, sizeof why, "no data for %.1f s (watchdog)", (double)dm->watchdog_ns * 1e-9);
         set_state(dm, TCW_DEV_STALLED, TCD_LOG_WARNING, "%s", why);
-        hangup(dm, now_ns, why);
+        schedule_reopen(dm, now_ns); /* from here on the episode logs at debug level */
+        set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "%s; reopening", why);
     }
 }
 
