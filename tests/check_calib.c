@@ -6,6 +6,7 @@
  * affine warps, level 3 exact on warps its splines reproduce and better than level 2 on a
  * smooth warp, fold reporting, step caps, grids without orientation, bad arguments. */
 #include <check.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -14,6 +15,34 @@
 #include "trackcal/calib.h"
 
 #define H 4.1 /* the paper's cell edge, inches */
+
+/* ---- allocation counting (glibc): tc_calib_apply must not allocate ---- */
+#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
+#define COUNT_ALLOCS 1
+extern void *__libc_malloc(size_t n);
+extern void *__libc_calloc(size_t n, size_t m);
+extern void *__libc_realloc(void *p, size_t n);
+static volatile int counting;
+static volatile long nallocs;
+void *malloc(size_t n)
+{
+    if (counting)
+        nallocs++;
+    return __libc_malloc(n);
+}
+void *calloc(size_t n, size_t m)
+{
+    if (counting)
+        nallocs++;
+    return __libc_calloc(n, m);
+}
+void *realloc(void *p, size_t n)
+{
+    if (counting)
+        nallocs++;
+    return __libc_realloc(p, n);
+}
+#endif
 
 /* ---- deterministic random numbers ---- */
 static uint64_t rng_state;
@@ -758,6 +787,90 @@ START_TEST(level3_beats_level2_smooth)
 }
 END_TEST
 
+/* ---- contracts of tc_calib_apply: no allocation, several threads on one calibration ---- */
+
+#define NTHREAD_SAMPLES 400
+typedef struct {
+    const tc_calib *c;
+    const tc_pose *in;
+    tc_result *out;
+} apply_job;
+
+static void *apply_all(void *arg)
+{
+    apply_job *j = arg;
+    for (int i = 0; i < NTHREAD_SAMPLES; i++)
+        for (int level = 0; level <= 3; level++)
+            for (int solver = 0; solver <= 1; solver++) {
+                tc_apply_options o;
+                tc_apply_options_default(j->c, &o);
+                o.level = level;
+                o.solver = solver;
+                o.max_steps = solver ? 200 : 20;
+                tc_result *r = &j->out[(i * 4 + level) * 2 + solver];
+                memset(r, 0, sizeof *r);
+                if (tc_calib_apply(j->c, &o, &j->in[i], r) != TC_OK)
+                    r->flags = 0xFFFF;
+            }
+    return NULL;
+}
+
+START_TEST(apply_no_alloc_and_threads)
+{
+    model m;
+    model_init(&m, WARP_FULL, 7, 5, 3);
+    gdata g;
+    gdata_make(&g, &m, 1);
+    tc_calib *c = build_ok(&g.grid, NULL, NULL);
+    static tc_pose in[NTHREAD_SAMPLES];
+    rng_seed(81);
+    for (int i = 0; i < NTHREAD_SAMPLES; i++)
+        in[i] = measure(&m, lattice(&m, rnd_range(-1.5, 7.5), rnd_range(-1.5, 5.5), rnd_range(-1.5, 3.5)));
+    size_t nres = (size_t)NTHREAD_SAMPLES * 8;
+    tc_result *serial = calloc(nres, sizeof *serial);
+    ck_assert_ptr_nonnull(serial);
+    apply_job js = {c, in, serial};
+#ifdef COUNT_ALLOCS
+    nallocs = 0;
+    counting = 1;
+#endif
+    apply_all(&js);
+#ifdef COUNT_ALLOCS
+    counting = 0;
+    ck_assert_msg(nallocs == 0, "tc_calib_apply allocated %ld times", nallocs);
+    /* the counter works */
+    counting = 1;
+    free(malloc(16));
+    counting = 0;
+    ck_assert_int_eq(nallocs, 1);
+#endif
+    int levels[4] = {0, 0, 0, 0};
+    for (size_t i = 0; i < nres; i++) {
+        ck_assert(serial[i].flags != 0xFFFF);
+        levels[serial[i].level]++;
+    }
+    ck_assert(levels[1] > 0 && levels[2] > 0 && levels[3] > 0);
+    enum { NT = 4 };
+    pthread_t th[NT];
+    apply_job jobs[NT];
+    tc_result *par[NT];
+    for (int t = 0; t < NT; t++) {
+        par[t] = calloc(nres, sizeof *par[t]);
+        ck_assert_ptr_nonnull(par[t]);
+        jobs[t] = (apply_job){c, in, par[t]};
+        ck_assert_int_eq(pthread_create(&th[t], NULL, apply_all, &jobs[t]), 0);
+    }
+    for (int t = 0; t < NT; t++) {
+        ck_assert_int_eq(pthread_join(th[t], NULL), 0);
+        ck_assert_msg(memcmp(par[t], serial, nres * sizeof *serial) == 0, "thread %d differs from the serial run", t);
+        free(par[t]);
+    }
+    free(serial);
+    tc_calib_destroy(c);
+    gdata_free(&g);
+}
+END_TEST
+
 /* ---- folds, step caps, no orientation ---- */
 
 START_TEST(folded_grid_reported)
@@ -1016,6 +1129,7 @@ static Suite *calib_suite(void)
     add_case(s, "affine_warp_exact", affine_warp_exact);
     add_case(s, "poly_warp_level3_exact", poly_warp_level3_exact);
     add_case(s, "level3_beats_level2_smooth", level3_beats_level2_smooth);
+    add_case(s, "apply_no_alloc_and_threads", apply_no_alloc_and_threads);
     add_case(s, "folded_grid_reported", folded_grid_reported);
     add_case(s, "step_cap_not_converged", step_cap_not_converged);
     add_case(s, "no_orientation", no_orientation);
