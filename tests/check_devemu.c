@@ -5,6 +5,8 @@
  * quaternion convention is not on the sheets: src/devices/flock.h's default (the
  * device quaternion is our sensor->base quaternion, as current VRPN) is assumed. */
 #include "core/tcmath.h"
+#include "devices/fastrak.h"
+#include "devices/flock.h"
 #include "sim/control.h"
 #include "sim/devemu.h"
 #include "sim/devemu_fastrak.h"
@@ -854,6 +856,185 @@ START_TEST(control_parse)
 }
 END_TEST
 
+
+/* ---- interop: dev's host-side start-up machines and lexers against the emulators ---- */
+
+typedef struct {
+    int flock;
+    tcsim_flock_emu *fe;
+    tcsim_fastrak_emu *te;
+} emu_ref;
+
+static void emu_in(emu_ref *e, const uint8_t *b, size_t n, int64_t t, fake_src *f)
+{
+    if (e->flock)
+        tcsim_flock_emu_input(e->fe, b, n, t, fake_sample, f, &out);
+    else
+        tcsim_fastrak_emu_input(e->te, b, n, t, fake_sample, f, &out);
+}
+
+static void emu_tick_to(emu_ref *e, int64_t t, fake_src *f)
+{
+    if (e->flock)
+        tcsim_flock_emu_tick(e->fe, t, fake_sample, f, &out);
+    else
+        tcsim_fastrak_emu_tick(e->te, t, fake_sample, f, &out);
+}
+
+static int64_t emu_next(emu_ref *e)
+{
+    return e->flock ? tcsim_flock_emu_next_deadline(e->fe) : tcsim_fastrak_emu_next_deadline(e->te);
+}
+
+/* Run a start-up machine (step function via a small adapter) against the emulator in
+ * simulated time. Returns the time it finished, or -1. */
+typedef int (*step_fn)(void *sm, int64_t now, const uint8_t *rx, size_t rxlen, tcd_action *a);
+
+static int flock_step(void *sm, int64_t now, const uint8_t *rx, size_t n, tcd_action *a)
+{
+    return tcd_flock_startup_step(sm, now, rx, n, a);
+}
+
+static int fastrak_step(void *sm, int64_t now, const uint8_t *rx, size_t n, tcd_action *a)
+{
+    return tcd_fastrak_startup_step(sm, now, rx, n, a);
+}
+
+static int64_t run_startup(step_fn step, void *sm, emu_ref *e, fake_src *f)
+{
+    int64_t now = 1000;
+    tcsim_out_clear(&out);
+    for (int iter = 0; iter < 10000; iter++) {
+        static uint8_t rx[TCSIM_OUT_CAP];
+        size_t n = out.len;
+        memcpy(rx, out.buf, n);
+        tcsim_out_clear(&out);
+        tcd_action a;
+        int rc = step(sm, now, rx, n, &a);
+        if (rc != TCD_STEP_RUNNING && rc != TCD_STEP_DONE) {
+            ck_abort_msg("start-up failed at %lld ns: %s", (long long)now, a.msg);
+            return -1;
+        }
+        if (a.flush_input)
+            tcsim_out_clear(&out);
+        if (a.tx_len)
+            emu_in(e, a.tx, a.tx_len, now, f);
+        if (rc == TCD_STEP_DONE) /* its last action (the stream command) is applied */
+            return now;
+        if (out.len)
+            continue; /* a reply is waiting: hand it over at once */
+        int64_t next = a.deadline_ns > now ? a.deadline_ns : now + 1;
+        int64_t d = emu_next(e);
+        if (d < next)
+            next = d;
+        now = next;
+        emu_tick_to(e, now, f);
+    }
+    ck_abort_msg("start-up did not finish");
+    return -1;
+}
+
+START_TEST(interop_flock_startup_and_lexer)
+{
+    for (int erc = 0; erc <= 1; erc++) {
+        tcsim_flock_emu fe;
+        fake_src f;
+        fake_init(&f);
+        tcsim_flock_cfg c;
+        tcsim_flock_cfg_default(&c);
+        c.nbirds = 3;
+        c.erc = erc;
+        ck_assert_int_eq(tcsim_flock_emu_init(&fe, &c, 0, NULL, 0), TC_OK);
+        tcd_flock_cfg hc;
+        tcd_flock_cfg_default(&hc);
+        hc.nbirds = 3;
+        hc.erc = erc;
+        hc.group = 1;
+        hc.range_in = erc ? 144 : 36;
+        tcd_flock_timing ht;
+        tcd_flock_timing_fast(&ht);
+        ht.query_rate = 1;
+        tcd_flock_startup sm;
+        ck_assert_int_eq(tcd_flock_startup_init(&sm, &hc, &ht), TC_OK);
+        tcd_flock_startup_no_rts(&sm);
+        emu_ref e = {1, &fe, NULL};
+        int64_t t = run_startup(flock_step, &sm, &e, &f);
+        ck_assert_int_ge(t, 0);
+        ck_assert_int_eq(fe.streaming, 1);
+        ck_assert_msg(fabs(sm.rate_hz - 100) < 1, "host measured %g Hz", sm.rate_hz);
+        /* one second of stream through dev's lexer */
+        tcd_flock_lexer lx;
+        ck_assert_int_eq(tcd_flock_lexer_init(&lx, &hc), TC_OK);
+        size_t total = 0;
+        double lsb = hc.range_in / 8192.0;
+        for (int64_t u = t; u <= t + SEC; u += 5000000) { /* a 200 Hz host loop */
+            tcsim_out_clear(&out);
+            tcsim_flock_emu_tick(&fe, u, fake_sample, &f, &out);
+            tcd_record recs[32];
+            size_t nrec = 0;
+            size_t used = tcd_flock_feed(&lx, out.buf, out.len, recs, 32, &nrec);
+            ck_assert_uint_eq(used, out.len);
+            ck_assert_uint_eq(nrec, out.nrec);
+            for (size_t i = 0; i < nrec; i++) {
+                const tc_pose *want = &f.rep[recs[i].sensor];
+                ck_assert_int_eq(recs[i].sensor, out.rec[i].sensor);
+                ck_assert(fabs(recs[i].pose.p.x - want->p.x) <= lsb);
+                ck_assert(fabs(recs[i].pose.p.y - want->p.y) <= lsb);
+                ck_assert(fabs(tc_q_dot(recs[i].pose.q, tc_q_normalize(want->q))) > 1 - 1e-6);
+            }
+            total += nrec;
+        }
+        ck_assert_uint_ge(total, 297); /* 3 birds x 100 Hz */
+        ck_assert_uint_eq(lx.stats.bytes_dropped, 0);
+    }
+}
+END_TEST
+
+START_TEST(interop_fastrak_startup_and_lexer)
+{
+    tcsim_fastrak_emu te;
+    fake_src f;
+    fake_init(&f);
+    tcsim_fastrak_cfg c;
+    tcsim_fastrak_cfg_default(&c);
+    c.nstations = 3;
+    ck_assert_int_eq(tcsim_fastrak_emu_init(&te, &c, 0, NULL, 0), TC_OK);
+    tcd_fastrak_cfg hc;
+    tcd_fastrak_cfg_default(&hc);
+    hc.nstations = 3;
+    tcd_fastrak_timing ht;
+    tcd_fastrak_timing_fast(&ht);
+    ht.reinit = 1;
+    ht.reinit_ns = 1500 * 1000000LL; /* longer than the emulated ^Y */
+    tcd_fastrak_startup sm;
+    ck_assert_int_eq(tcd_fastrak_startup_init(&sm, &hc, &ht), TC_OK);
+    emu_ref e = {0, NULL, &te};
+    int64_t t = run_startup(fastrak_step, &sm, &e, &f);
+    ck_assert_int_ge(t, 0);
+    ck_assert_int_eq(te.continuous, 1);
+    ck_assert_int_eq(te.binary, 1);
+    tcd_fastrak_lexer lx;
+    ck_assert_int_eq(tcd_fastrak_lexer_init(&lx, &hc), TC_OK);
+    size_t total = 0;
+    for (int64_t u = t; u <= t + SEC; u += 5000000) {
+        tcsim_out_clear(&out);
+        tcsim_fastrak_emu_tick(&te, u, fake_sample, &f, &out);
+        tcd_record recs[32];
+        size_t nrec = 0;
+        tcd_fastrak_feed(&lx, out.buf, out.len, recs, 32, &nrec);
+        ck_assert_uint_eq(nrec, out.nrec);
+        for (size_t i = 0; i < nrec; i++) {
+            const tc_pose *want = &f.rep[recs[i].sensor];
+            ck_assert(fabs(recs[i].pose.p.x - want->p.x) < 1e-5);
+            ck_assert(fabs(recs[i].pose.p.y - want->p.y) < 1e-5);
+        }
+        total += nrec;
+    }
+    ck_assert_uint_ge(total, 117); /* 120 Hz in all */
+    ck_assert_uint_eq(lx.stats.bytes_dropped, 0);
+}
+END_TEST
+
 static Suite *devemu_suite(void)
 {
     Suite *s = suite_create("devemu");
@@ -888,6 +1069,10 @@ static Suite *devemu_suite(void)
     tcase_add_test(other, motion_keyframes);
     tcase_add_test(other, control_parse);
     suite_add_tcase(s, other);
+    TCase *io = tcase_create("interop");
+    tcase_add_test(io, interop_flock_startup_and_lexer);
+    tcase_add_test(io, interop_fastrak_startup_and_lexer);
+    suite_add_tcase(s, io);
     return s;
 }
 
