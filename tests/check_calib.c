@@ -871,6 +871,39 @@ START_TEST(apply_no_alloc_and_threads)
 }
 END_TEST
 
+/* q and -q are one rotation: flipping the signs of some grid orientations and of the
+ * sample's quaternion changes no corrected rotation, and no position. */
+START_TEST(quaternion_sign_invariance)
+{
+    model m;
+    model_init(&m, WARP_FULL, 7, 5, 3);
+    gdata g;
+    gdata_make(&g, &m, 1);
+    tc_calib *a = build_ok(&g.grid, NULL, NULL);
+    rng_seed(91);
+    for (int v = 0; v < g.n; v++)
+        if (rnd() < 0.5)
+            g.q[v] = tc_q_neg(g.q[v]);
+    g.grid.q_correct = tc_q_neg(g.grid.q_correct);
+    tc_calib *b = build_ok(&g.grid, NULL, NULL);
+    for (int s = 0; s < 200; s++) {
+        tc_pose in = measure(&m, lattice(&m, rnd_range(-0.5, 6.5), rnd_range(-0.5, 4.5), rnd_range(-0.5, 2.5)));
+        tc_pose neg = {in.p, tc_q_neg(in.q)};
+        for (int level = 1; level <= 3; level++) {
+            tc_result ra = apply_ok(a, level, -1, 0, in), rb = apply_ok(b, level, -1, 0, neg);
+            ck_assert_int_eq(ra.level, rb.level);
+            ck_assert_msg(dist(ra.pose.p, rb.pose.p) < 1e-12 * 100, "level %d: positions differ by %.3g", level,
+                          dist(ra.pose.p, rb.pose.p));
+            ck_assert_msg(qangle(ra.pose.q, rb.pose.q) < 1e-12, "level %d: rotations differ by %.3g", level,
+                          qangle(ra.pose.q, rb.pose.q));
+        }
+    }
+    tc_calib_destroy(a);
+    tc_calib_destroy(b);
+    gdata_free(&g);
+}
+END_TEST
+
 /* ---- folds, step caps, no orientation ---- */
 
 START_TEST(folded_grid_reported)
@@ -1130,6 +1163,7 @@ static Suite *calib_suite(void)
     add_case(s, "poly_warp_level3_exact", poly_warp_level3_exact);
     add_case(s, "level3_beats_level2_smooth", level3_beats_level2_smooth);
     add_case(s, "apply_no_alloc_and_threads", apply_no_alloc_and_threads);
+    add_case(s, "quaternion_sign_invariance", quaternion_sign_invariance);
     add_case(s, "folded_grid_reported", folded_grid_reported);
     add_case(s, "step_cap_not_converged", step_cap_not_converged);
     add_case(s, "no_orientation", no_orientation);
