@@ -1,0 +1,36 @@
+"""trackcal — Python client for trackcald, the EM-tracker calibration daemon.
+
+Pure Python, standard library only (numpy is used by ``Pose.to_array()`` if installed).
+Speaks trackcald's native protocol (proto/PROTOCOL.md, "tcw" 1.0)::
+
+    import trackcal
+
+    with trackcal.connect_unix("/run/trackcald/trackcald.sock") as cl:
+        for pose in cl.poses(timeout=2.0, count=10):
+            print(pose.sensor, pose.position, pose.quaternion)
+        print(cl.get_status().calib_name)
+        cl.set_level(2)
+
+    with trackcal.subscribe_udp("127.0.0.1", 3884, lease_ms=5000, raw=True) as cl:
+        for pose in cl:
+            ...
+
+The codec alone (no sockets) is :mod:`trackcal.protocol`.
+"""
+from .client import (ClientStats, Client, ConnectionClosed, DaemonError, UdpClient, UdpState,
+                     UnixClient, connect_unix, subscribe_udp)
+from .protocol import (DEFAULT_PORT, Ack, Cap, Challenge, DecodeStatus, Decoded, DeviceState,
+                       Error, ErrorCode, GetStatus, Hello, MsgType, Option, Pose, PoseFlag,
+                       ProtocolError, Region, Reload, SetLevel, Status, StreamDecoder, Subscribe,
+                       SubscribeConfirm, Subscribed, Unsubscribe, decode, encode, iter_datagram)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "connect_unix", "subscribe_udp", "Client", "UnixClient", "UdpClient", "UdpState",
+    "ClientStats", "ConnectionClosed", "DaemonError", "ProtocolError", "DEFAULT_PORT",
+    "Pose", "Status", "Hello", "Error", "Ack", "Subscribe", "Challenge", "SubscribeConfirm",
+    "Subscribed", "Unsubscribe", "Reload", "GetStatus", "SetLevel", "MsgType", "PoseFlag",
+    "Option", "Cap", "ErrorCode", "DeviceState", "Region", "DecodeStatus", "Decoded",
+    "StreamDecoder", "decode", "encode", "iter_datagram", "__version__",
+]

@@ -1,0 +1,533 @@
+"""Clients for trackcald: a Unix stream connection and a UDP subscription.
+
+No threads: like libtrackcal-client, the client does its work (reading, CHALLENGE answers,
+lease renewals, resends) inside :meth:`Client.next_message` and the iterators built on it.
+A UDP subscriber must therefore keep calling into the client at least every lease/3 or it
+loses its lease (the daemon then stops streaming; the client re-subscribes on its own).
+"""
+from __future__ import annotations
+
+import collections
+import secrets
+import select
+import socket
+import time
+from dataclasses import dataclass
+from typing import Deque, Iterator, Optional, Tuple, Union
+
+from . import protocol as P
+
+__all__ = ["Client", "UnixClient", "UdpClient", "ClientStats", "DaemonError",
+           "ConnectionClosed", "connect_unix", "subscribe_udp", "UdpState"]
+
+RESEND_S = 0.5       # SUBSCRIBE / CONFIRM resend while unanswered
+BACKOFF_S = 2.0      # after ERROR full / not-allowed
+CONFIRM_GIVEUP_S = 5.0
+DEFAULT_LEASE_MS = 5000
+_QUEUE_MAX = 65536   # messages held back while waiting for a control reply
+
+
+class DaemonError(Exception):
+    """The daemon answered a request with ERROR."""
+
+    def __init__(self, error: P.Error):
+        super().__init__("daemon error %s (about %s): %s" % (
+            error.code_name, _type_name(error.about_type), error.text))
+        self.error = error
+
+
+class ConnectionClosed(Exception):
+    """The daemon closed the stream, or the stream is corrupt."""
+
+
+def _type_name(t: int) -> str:
+    try:
+        return P.MsgType(t).name
+    except ValueError:
+        return "0x%04x" % t
+
+
+@dataclass
+class ClientStats:
+    """Counters of one client (compare libtrackcal-client's tcc_stats)."""
+    received: int = 0    # messages delivered
+    lost: int = 0        # gaps in the daemon's sequence numbers
+    skipped: int = 0     # messages skipped: unknown type, bad version, invalid fields
+    handshakes: int = 0  # SUBSCRIBEs sent (first and after a lost lease)
+    renewals: int = 0    # SUBSCRIBED answers to lease renewals
+    lease_ms: int = 0    # lease granted last
+    options: int = 0     # options granted last (UDP) or requested (stream)
+
+
+Deliverable = Union[P.Pose, P.Status, P.Hello, P.Error, P.Ack, P.Subscribed]
+
+
+class Client:
+    """Common part of both transports: message queue, sequence gap counting, control.
+
+    Attributes ``hello`` and ``status`` hold the last HELLO and STATUS seen (or None).
+    """
+
+    def __init__(self, sock: socket.socket):
+        self._sock = sock
+        self._queue: Deque[Deliverable] = collections.deque(maxlen=_QUEUE_MAX)
+        self._seq = 0
+        self._last_seq: Optional[int] = None
+        self.stats = ClientStats()
+        self.hello: Optional[P.Hello] = None
+        self.status: Optional[P.Status] = None
+        self.closed = False
+
+    # -- plumbing provided by the transports
+    def _read_available(self) -> None:
+        raise NotImplementedError
+
+    def _timer_due_in(self) -> Optional[float]:
+        return None
+
+    def _run_timers(self) -> None:
+        pass
+
+    def _send(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    # -- common
+    def fileno(self) -> int:
+        """The socket, for select()/poll() in an event loop (then call :meth:`poll`)."""
+        return self._sock.fileno()
+
+    def _next_seq(self) -> int:
+        self._seq = (self._seq + 1) & 0xFFFFFFFF
+        return self._seq
+
+    def _count_seq(self, seq: int) -> None:
+        if self._last_seq is not None:
+            gap = (seq - self._last_seq - 1) & 0xFFFFFFFF
+            if gap < 0x80000000:  # a wrapped "negative" gap is a duplicate / reorder, not a loss
+                self.stats.lost += gap
+        self._last_seq = seq
+
+    def _deliver(self, m: Deliverable) -> None:
+        if isinstance(m, P.Hello):
+            self.hello = m
+        elif isinstance(m, P.Status):
+            self.status = m
+        self.stats.received += 1
+        self._queue.append(m)
+
+    def poll(self) -> None:
+        """Read what is available without blocking and run due timers."""
+        self._read_available()
+        self._run_timers()
+
+    def next_message(self, timeout: Optional[float] = None) -> Optional[Deliverable]:
+        """Next message from the daemon, or None after ``timeout`` seconds (None = wait forever).
+
+        Returns POSE, STATUS, HELLO, ERROR, ACK and SUBSCRIBED messages; CHALLENGEs are handled
+        inside. Raises :class:`ConnectionClosed` when the stream ends.
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if self._queue:
+                return self._queue.popleft()
+            if self.closed:
+                raise ConnectionClosed("client is closed")
+            self._run_timers()
+            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+            due = self._timer_due_in()
+            if due is not None:
+                wait = due if wait is None else min(wait, due)
+            r, _, _ = select.select([self._sock], [], [], wait)
+            if r:
+                self._read_available()
+            elif deadline is not None and time.monotonic() >= deadline and not self._queue:
+                self._run_timers()
+                return None
+
+    def messages(self, timeout: Optional[float] = None) -> Iterator[Deliverable]:
+        """Iterate over messages; raises TimeoutError after ``timeout`` s with none."""
+        while True:
+            m = self.next_message(timeout)
+            if m is None:
+                raise TimeoutError("no message from trackcald for %g s" % timeout)
+            yield m
+
+    def poses(self, timeout: Optional[float] = None, count: Optional[int] = None) -> Iterator[P.Pose]:
+        """Iterate over poses (other messages update ``hello`` / ``status`` on the way).
+
+        ``timeout``: seconds to wait for each pose; TimeoutError if none comes (None = forever).
+        ``count``: stop after this many poses.
+        """
+        n = 0
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while count is None or n < count:
+            left = None if deadline is None else deadline - time.monotonic()
+            if left is not None and left <= 0:
+                raise TimeoutError("no pose from trackcald for %g s" % timeout)
+            m = self.next_message(left)
+            if isinstance(m, P.Pose):
+                n += 1
+                if timeout is not None:
+                    deadline = time.monotonic() + timeout
+                yield m
+            elif m is None:
+                raise TimeoutError("no pose from trackcald for %g s" % timeout)
+
+    def __iter__(self) -> Iterator[P.Pose]:
+        return self.poses()
+
+    # -- control
+    def send_control(self, msg: P.Message) -> int:
+        """Send RELOAD / GET_STATUS / SET_LEVEL (or SUBSCRIBE on a stream); returns its seq."""
+        seq = self._next_seq()
+        self._send(P.encode(msg, seq))
+        return seq
+
+    def _await_reply(self, seq: int, mtype: int, timeout: float, want_status: bool) -> \
+            Tuple[Optional[P.Ack], Optional[P.Status]]:
+        """Wait for the ACK/ERROR about (mtype, seq) and, if asked, the STATUS after it.
+
+        Other messages (poses) stay queued for the caller, in order.
+        """
+        deadline = time.monotonic() + timeout
+        held: Deque[Deliverable] = collections.deque()
+        ack: Optional[P.Ack] = None
+        try:
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError("no answer to %s from trackcald" % _type_name(mtype))
+                m = self.next_message(left)
+                if m is None:
+                    continue
+                if isinstance(m, P.Error) and m.about_seq == seq and m.about_type == mtype:
+                    raise DaemonError(m)
+                if isinstance(m, P.Ack) and m.about_seq == seq and m.about_type == mtype:
+                    ack = m
+                    if not want_status:
+                        return ack, None
+                    continue
+                if isinstance(m, P.Status) and (ack is not None or mtype == P.MsgType.GET_STATUS):
+                    return ack, m
+                held.append(m)
+        finally:
+            held.extend(self._queue)
+            self._queue.clear()
+            self._queue.extend(held)
+
+    def get_status(self, timeout: float = 2.0) -> P.Status:
+        """Send GET_STATUS and return the STATUS that answers it."""
+        seq = self.send_control(P.GetStatus())
+        _, st = self._await_reply(seq, P.MsgType.GET_STATUS, timeout, True)
+        assert st is not None
+        return st
+
+    def reload(self, timeout: float = 5.0) -> P.Status:
+        """Make the daemon reload its calibration file; returns the STATUS after the ACK.
+
+        Raises :class:`DaemonError` (code ``failed``) if the file is invalid; the daemon then
+        keeps the old calibration.
+        """
+        seq = self.send_control(P.Reload())
+        _, st = self._await_reply(seq, P.MsgType.RELOAD, timeout, True)
+        assert st is not None
+        return st
+
+    def set_level(self, level: int, timeout: float = 2.0) -> P.Status:
+        """Set the correction level (0..3); returns the STATUS after the ACK.
+
+        Raises :class:`DaemonError` (code ``unsupported``) if the calibration cannot do it.
+        """
+        seq = self.send_control(P.SetLevel(level=level))
+        _, st = self._await_reply(seq, P.MsgType.SET_LEVEL, timeout, True)
+        assert st is not None
+        return st
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._sock.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class UnixClient(Client):
+    """A connection to the daemon's Unix stream socket: HELLO, STATUS, then POSEs."""
+
+    def __init__(self, path: str, timeout: Optional[float] = 5.0, raw: Optional[bool] = None):
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        try:
+            sock.connect(path)
+        except OSError:
+            sock.close()
+            raise
+        sock.setblocking(False)
+        super().__init__(sock)
+        self.path = path
+        self._stream = P.StreamDecoder()
+        self._eof = False
+        if raw is not None:
+            self.set_options(P.Option.RAW | P.Option.STATUS if raw else P.Option.STATUS)
+        if timeout is not None:
+            self._wait_hello(timeout)
+
+    def _wait_hello(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while self.hello is None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError("no HELLO from trackcald on %s" % self.path)
+            r, _, _ = select.select([self._sock], [], [], left)
+            if r:
+                self._read_available()
+            for m in self._queue:
+                if isinstance(m, P.Error):
+                    raise DaemonError(m)
+
+    def _send(self, data: bytes) -> None:
+        self._sock.setblocking(True)
+        try:
+            self._sock.sendall(data)
+        finally:
+            self._sock.setblocking(False)
+
+    def set_options(self, options: int) -> None:
+        """Send SUBSCRIBE with ``options`` (Option.RAW, Option.STATUS) on this stream."""
+        self.stats.options = int(options)
+        self.send_control(P.Subscribe(options=int(options)))
+
+    def _read_available(self) -> None:
+        if self._eof:
+            if not self._queue:
+                raise ConnectionClosed("trackcald closed the connection")
+            return
+        while True:
+            try:
+                data = self._sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionResetError:
+                data = b""
+            if not data:
+                self._eof = True
+                break
+            self._stream.feed(data)
+        try:
+            for r in self._stream:
+                if r.seq is not None:
+                    self._count_seq(r.seq)
+                if r.ok:
+                    self._deliver(r.message)  # type: ignore[arg-type]
+                else:
+                    self.stats.skipped += 1
+        except P.ProtocolError as e:
+            self._eof = True
+            self._stream = P.StreamDecoder()
+            if not self._queue:
+                raise ConnectionClosed("corrupt stream from trackcald: %s" % e) from None
+        if self._eof and not self._queue:
+            raise ConnectionClosed("trackcald closed the connection")
+
+
+class UdpState:
+    """States of the UDP subscription (the values of the C library's enum tcc_state)."""
+    SUBSCRIBING = 1
+    CONFIRMING = 2
+    SUBSCRIBED = 3
+    FAILED = 4
+
+
+class UdpClient(Client):
+    """A UDP subscription with the cookie handshake and automatic lease renewal.
+
+    PROTOCOL.md 4.2: SUBSCRIBE -> CHALLENGE -> SUBSCRIBE_CONFIRM -> SUBSCRIBED, renewed by a
+    CONFIRM at a third of the lease. Control commands are sent from the same socket (the
+    daemon accepts them only from loopback and only if enabled; otherwise no reply comes).
+    """
+
+    def __init__(self, host: str, port: int = P.DEFAULT_PORT, lease_ms: int = 0,
+                 raw: bool = False, status: bool = True, timeout: Optional[float] = 5.0):
+        infos = socket.getaddrinfo(host, port, 0, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+        if not infos:
+            raise OSError("cannot resolve %s" % host)
+        family, stype, proto, _, addr = infos[0]
+        sock = socket.socket(family, stype, proto)
+        try:
+            sock.connect(addr)  # the kernel then drops datagrams from anyone else
+        except OSError:
+            sock.close()
+            raise
+        sock.setblocking(False)
+        super().__init__(sock)
+        self.address = addr
+        self.lease_ms = lease_ms
+        self.options = (P.Option.RAW if raw else 0) | (P.Option.STATUS if status else 0)
+        self.nonce = secrets.randbits(64)
+        self.cookie: Optional[int] = None
+        self.state = UdpState.SUBSCRIBING
+        self._next_send = 0.0          # when to (re)send SUBSCRIBE / CONFIRM
+        self._confirm_since = 0.0
+        self._lease_end = 0.0
+        self._subscribed_once = False
+        self._send_subscribe()
+        if timeout is not None:
+            self.wait_subscribed(timeout)
+
+    # -- state machine
+    def _now(self) -> float:
+        return time.monotonic()
+
+    def _send(self, data: bytes) -> None:
+        try:
+            self._sock.send(data)
+        except (BlockingIOError, ConnectionRefusedError):
+            pass  # UDP is best effort; the timers resend
+
+    def _send_subscribe(self) -> None:
+        self.stats.handshakes += 1
+        self.state = UdpState.SUBSCRIBING
+        self._last_seq = None  # gaps are counted within a subscription only
+        self._send(P.encode(P.Subscribe(lease_ms=self.lease_ms, options=int(self.options),
+                                        nonce=self.nonce), self._next_seq()))
+        self._next_send = self._now() + RESEND_S
+
+    def _send_confirm(self) -> None:
+        assert self.cookie is not None
+        self._send(P.encode(P.SubscribeConfirm(lease_ms=self.lease_ms, options=int(self.options),
+                                               nonce=self.nonce, cookie=self.cookie),
+                            self._next_seq()))
+
+    def _timer_due_in(self) -> Optional[float]:
+        if self.state == UdpState.FAILED:
+            return None
+        due = self._next_send
+        if self.state == UdpState.SUBSCRIBED:
+            due = min(due, self._lease_end)
+        elif self.state == UdpState.CONFIRMING:
+            due = min(due, self._confirm_since + CONFIRM_GIVEUP_S)
+        return max(0.0, due - self._now())
+
+    def _run_timers(self) -> None:
+        now = self._now()
+        if self.state == UdpState.SUBSCRIBING and now >= self._next_send:
+            self._send_subscribe()
+        elif self.state == UdpState.CONFIRMING:
+            if now >= self._confirm_since + CONFIRM_GIVEUP_S:
+                self._send_subscribe()
+            elif now >= self._next_send:
+                self._send_confirm()
+                self._next_send = now + RESEND_S
+        elif self.state == UdpState.SUBSCRIBED:
+            if now >= self._lease_end:
+                self._send_subscribe()  # the daemon restarted or forgot us
+            elif now >= self._next_send:
+                self._send_confirm()
+                self._next_send = now + RESEND_S
+
+    def _read_available(self) -> None:
+        while True:
+            try:
+                data = self._sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except ConnectionRefusedError:
+                continue  # ICMP port unreachable: the daemon is not (yet) there
+            self._handle_datagram(data)
+
+    def _handle_datagram(self, data: bytes) -> None:
+        for r in P.iter_datagram(data):
+            if not r.ok:
+                if r.consumed:
+                    self.stats.skipped += 1
+                continue
+            m = r.message
+            if isinstance(m, P.Challenge):
+                self._on_challenge(m)
+                continue
+            if isinstance(m, P.Error) and m.code == P.ErrorCode.BAD_VERSION:
+                self.state = UdpState.FAILED
+            if self.state == UdpState.SUBSCRIBED:
+                self._count_seq(m.seq)
+            if isinstance(m, P.Subscribed):
+                if m.nonce != self.nonce:
+                    continue
+                self._on_subscribed(m)
+            elif isinstance(m, P.Error):
+                if m.code in (P.ErrorCode.FULL, P.ErrorCode.NOT_ALLOWED) and \
+                        self.state == UdpState.SUBSCRIBING:
+                    self._next_send = self._now() + BACKOFF_S
+                elif m.code == P.ErrorCode.NOT_SUBSCRIBED and self.state == UdpState.SUBSCRIBED:
+                    self._send_subscribe()
+            elif not isinstance(m, (P.Pose, P.Status, P.Ack, P.Hello)):
+                self.stats.skipped += 1  # client->daemon types have no business here
+                continue
+            self._deliver(m)  # type: ignore[arg-type]
+
+    def _on_challenge(self, m: P.Challenge) -> None:
+        if m.nonce != self.nonce or self.state == UdpState.FAILED:
+            return  # not an answer to us
+        self.cookie = m.cookie
+        if self.state == UdpState.SUBSCRIBING:
+            self.state = UdpState.CONFIRMING
+            self._confirm_since = self._now()
+        self._send_confirm()
+        self._next_send = self._now() + RESEND_S
+
+    def _on_subscribed(self, m: P.Subscribed) -> None:
+        now = self._now()
+        if self.state == UdpState.SUBSCRIBED:
+            self.stats.renewals += 1
+        else:
+            self._last_seq = m.seq  # a new subscription: count gaps from here
+        self.state = UdpState.SUBSCRIBED
+        self._subscribed_once = True
+        self.stats.lease_ms = m.lease_ms
+        self.stats.options = m.options
+        lease = max(m.lease_ms, 1) / 1000.0
+        self._lease_end = now + lease
+        self._next_send = now + lease / 3.0
+
+    def wait_subscribed(self, timeout: float) -> None:
+        """Block until the daemon has granted the subscription (messages stay queued)."""
+        deadline = self._now() + timeout
+        while self.state != UdpState.SUBSCRIBED:
+            if self.state == UdpState.FAILED:
+                raise ConnectionClosed("trackcald refused the subscription (bad-version)")
+            left = deadline - self._now()
+            if left <= 0:
+                raise TimeoutError("no SUBSCRIBED from trackcald at %s:%s within %g s"
+                                   % (self.address[0], self.address[1], timeout))
+            due = self._timer_due_in()
+            r, _, _ = select.select([self._sock], [], [], min(left, due if due is not None else left))
+            if r:
+                self._read_available()
+            self._run_timers()
+
+    def close(self) -> None:
+        """UNSUBSCRIBE (best effort) and close."""
+        if not self.closed and self.cookie is not None and self.state == UdpState.SUBSCRIBED:
+            self._send(P.encode(P.Unsubscribe(cookie=self.cookie), self._next_seq()))
+        super().close()
+
+
+def connect_unix(path: str, timeout: Optional[float] = 5.0, raw: Optional[bool] = None) -> UnixClient:
+    """Connect to trackcald's Unix socket and wait (up to ``timeout`` s) for its HELLO.
+
+    ``raw``: None keeps the daemon's default (raw poses iff it publishes them); True/False sends
+    SUBSCRIBE to ask for / drop them.
+    """
+    return UnixClient(path, timeout=timeout, raw=raw)
+
+
+def subscribe_udp(host: str, port: int = P.DEFAULT_PORT, lease_ms: int = 0, raw: bool = False,
+                  status: bool = True, timeout: Optional[float] = 5.0) -> UdpClient:
+    """Subscribe to trackcald over UDP and wait (up to ``timeout`` s, None = not) until granted.
+
+    ``lease_ms`` 0 asks for the daemon's default lease; ``raw`` asks for the uncorrected pose in
+    every POSE; ``status`` asks for a STATUS every second.
+    """
+    return UdpClient(host, port, lease_ms=lease_ms, raw=raw, status=status, timeout=timeout)

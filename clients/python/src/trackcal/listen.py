@@ -1,0 +1,139 @@
+"""python -m trackcal.listen — print poses and status from trackcald (a small tcal-listen).
+
+    python -m trackcal.listen --unix /run/trackcald/trackcald.sock --count 10
+    python -m trackcal.listen --udp 127.0.0.1:3884 --csv --raw --count 100
+    python -m trackcal.listen --unix S --set-level 2
+
+CSV columns are those of ``tcal-listen --csv``; numbers are printed so that they read back
+to the same binary64 value. Exit status: 0 success, 1 connection / protocol error or
+timeout, 2 usage error.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import List, Optional, Sequence
+
+from . import protocol as P
+from .client import Client, ConnectionClosed, DaemonError, connect_unix, subscribe_udp
+
+CSV_COLUMNS = ["sensor", "frame", "t_device", "t_mono_ns", "t_real_ns", "x", "y", "z",
+               "qw", "qx", "qy", "qz", "level", "region", "flags"]
+RAW_COLUMNS = ["raw_x", "raw_y", "raw_z", "raw_qw", "raw_qx", "raw_qy", "raw_qz"]
+
+
+def _clean(s: str) -> str:
+    """Show control characters as '?' (daemon strings are not trusted for a terminal)."""
+    return "".join("?" if (ord(c) < 32 or ord(c) == 127 or 0xDC80 <= ord(c) <= 0xDCFF) else c
+                   for c in s)
+
+
+def csv_row(p: P.Pose, raw: bool) -> str:
+    vals: List[object] = [p.sensor, p.frame, p.t_device_us, p.t_mono_ns, p.t_real_ns,
+                          repr(p.x), repr(p.y), repr(p.z), repr(p.qw), repr(p.qx), repr(p.qy),
+                          repr(p.qz), p.level, p.region_name, p.flags]
+    if raw:
+        if p.has_raw:
+            vals += [repr(v) for v in (p.raw_x, p.raw_y, p.raw_z, p.raw_qw, p.raw_qx, p.raw_qy,
+                                       p.raw_qz)]
+        else:
+            vals += [""] * 7
+    return ",".join(str(v) for v in vals)
+
+
+def _parse_hostport(s: str) -> tuple:
+    if s.startswith("["):
+        host, _, rest = s[1:].partition("]")
+        port = rest[1:] if rest.startswith(":") else ""
+    elif s.count(":") == 1:
+        host, _, port = s.partition(":")
+    else:
+        host, port = s, ""
+    if not host:
+        raise ValueError("empty host")
+    return host, int(port) if port else P.DEFAULT_PORT
+
+
+def _print_status(st: P.Status, out) -> None:
+    print("status: %s (%s), level %d, calib 0x%08x %s, %d sensors, %.1f Hz, units %s, "
+          "ok %d, dropped %d, lost %d, %s" % (
+              st.state_name, _clean(st.state_text), st.level, st.calib_id, _clean(st.calib_name),
+              st.nsensors, st.rate_hz, _clean(st.units), st.records_ok, st.records_dropped,
+              st.msgs_lost, _clean(st.version)), file=out)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m trackcal.listen",
+                                 description="Print calibrated poses and status from trackcald.")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--unix", metavar="PATH", help="the daemon's Unix socket")
+    src.add_argument("--udp", metavar="HOST[:PORT]", help="subscribe over UDP (default port 3884)")
+    ap.add_argument("--csv", action="store_true", help="one CSV row per pose (header first)")
+    ap.add_argument("--raw", action="store_true", help="ask for the raw pose too")
+    ap.add_argument("--count", type=int, default=0, help="exit after N poses")
+    ap.add_argument("--status", action="store_true", help="print one STATUS and exit")
+    ap.add_argument("--timeout", type=float, default=None, help="give up after S seconds")
+    ap.add_argument("--lease", type=int, default=0, help="UDP lease to request (ms)")
+    ap.add_argument("--reload", action="store_true", help="send RELOAD, print the answer, exit")
+    ap.add_argument("--set-level", type=int, choices=range(4), metavar="N",
+                    help="send SET_LEVEL N (0..3), print the answer, exit")
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as e:
+        return 2 if e.code else 0
+    wait = args.timeout if args.timeout is not None else 5.0
+    cl: Client
+    try:
+        if args.unix:
+            cl = connect_unix(args.unix, timeout=wait, raw=True if args.raw else None)
+        else:
+            try:
+                host, port = _parse_hostport(args.udp)
+            except ValueError:
+                print("trackcal.listen: bad --udp HOST[:PORT]: %r" % args.udp, file=sys.stderr)
+                return 2
+            cl = subscribe_udp(host, port, lease_ms=args.lease, raw=args.raw, timeout=wait)
+    except (OSError, TimeoutError, DaemonError, ConnectionClosed) as e:
+        print("trackcal.listen: %s" % e, file=sys.stderr)
+        return 1
+    with cl:
+        try:
+            if args.status or args.reload or args.set_level is not None:
+                if args.reload:
+                    st = cl.reload(timeout=wait)
+                    print("ok: RELOAD")
+                elif args.set_level is not None:
+                    st = cl.set_level(args.set_level, timeout=wait)
+                    print("ok: SET_LEVEL")
+                else:
+                    st = cl.get_status(timeout=wait)
+                _print_status(st, sys.stdout)
+                return 0
+            if args.csv:
+                print(",".join(CSV_COLUMNS + (RAW_COLUMNS if args.raw else [])), flush=True)
+            n = 0
+            for pose in cl.poses(timeout=args.timeout, count=args.count or None):
+                if args.csv:
+                    print(csv_row(pose, args.raw))
+                else:
+                    print("sensor %d frame %d  pos (%10.4f, %10.4f, %10.4f)  quat (%7.4f, %7.4f, "
+                          "%7.4f, %7.4f)  level %d %s" % (
+                              pose.sensor, pose.frame, pose.x, pose.y, pose.z, pose.qw, pose.qx,
+                              pose.qy, pose.qz, pose.level, pose.region_name))
+                n += 1
+            sys.stdout.flush()
+            print("trackcal.listen: %d poses, %d messages lost in transit, %d skipped"
+                  % (n, cl.stats.lost, cl.stats.skipped), file=sys.stderr)
+            return 0
+        except KeyboardInterrupt:
+            return 0
+        except DaemonError as e:
+            print("trackcal.listen: %s" % e, file=sys.stderr)
+            return 1
+        except (TimeoutError, ConnectionClosed, OSError) as e:
+            print("trackcal.listen: %s" % e, file=sys.stderr)
+            return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
