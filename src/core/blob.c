@@ -455,6 +455,33 @@ static int read_spline(rbuf *r, tc_calib *c, tc_tricubic *s, int ncomp)
     return 0;
 }
 
+/* Nothing derived is trusted from a file: rebuild the mesh from its vertex data, check the
+ * stored topology matches exactly and the stored barycentric maps to rounding (another
+ * compiler may round differently), then run on the rebuilt arrays. */
+static int verify_mesh(rbuf *r, tc_tetmesh *m)
+{
+    tc_tetmesh chk;
+    if (tc_tetmesh_from_vertices(m->dim, m->shell, m->parity, m->vert, m->err, m->qerr, &chk) != TC_OK)
+        return r_fail(r, "mesh vertices do not form a usable mesh");
+    int bad = chk.ntets != m->ntets || memcmp(chk.tet, m->tet, (size_t)m->ntets * sizeof *m->tet) != 0 ||
+              memcmp(chk.tcell, m->tcell, (size_t)m->ntets * sizeof *m->tcell) != 0;
+    for (int t = 0; t < m->ntets && !bad; t++) {
+        if ((chk.tflags[t] ^ m->tflags[t]) & TC_TET_SHELL)
+            bad = 1;
+        for (int i = 0; i < 12 && !bad; i++) {
+            double a = chk.bary[t][i], b = m->bary[t][i];
+            bad = fabs(a - b) > 1e-9 * (1 + fabs(a));
+        }
+    }
+    if (bad) {
+        tc_tetmesh_fini(&chk);
+        return r_fail(r, "mesh tetrahedra or barycentric maps disagree with its vertices");
+    }
+    tc_tetmesh_fini(m);
+    *m = chk;
+    return 0;
+}
+
 static int read_mesh(rbuf *r, tc_calib *c, tc_tetmesh *m)
 {
     memset(m, 0, sizeof *m);
@@ -492,7 +519,7 @@ static int read_mesh(rbuf *r, tc_calib *c, tc_tetmesh *m)
     memcpy(m->tflags, r->p + r->pos, (size_t)m->ntets);
     r->pos += (size_t)m->ntets;
     for (int t = 0; t < m->ntets; t++)
-        if (m->tflags[t] & ~(TC_TET_SHELL | TC_TET_INVERTED | 0x80))
+        if (m->tflags[t] & ~(TC_TET_SHELL | TC_TET_INVERTED | TC_TET_DEGENERATE))
             return r_fail(r, "mesh tet %d has unknown flags 0x%02x", t, m->tflags[t]);
     m->tcell = r_i32s(r, (size_t)m->ntets, 0, ncells - 1, "mesh tet cell");
     r_f64_into(r, m->vlo, 3, "voxel origin");
@@ -517,7 +544,9 @@ static int read_mesh(rbuf *r, tc_calib *c, tc_tetmesh *m)
         if (m->voff[v + 1] < m->voff[v])
             return r_fail(r, "voxel offsets decrease at voxel %lld", v);
     m->vtet = r_i32s(r, (size_t)m->nvtet, 0, m->ntets - 1, "voxel tet list");
-    return r->failed ? -1 : 0;
+    if (r->failed)
+        return -1;
+    return verify_mesh(r, m);
 }
 
 int tc_calib_load(const uint8_t *buf, size_t len, tc_calib **out, tc_provenance *out_prov, char *err,
