@@ -23,6 +23,11 @@ get_filename_component(TC_ROOT ${CMAKE_CURRENT_SOURCE_DIR}/../.. ABSOLUTE)
 add_compile_definitions(_POSIX_C_SOURCE=200809L _DEFAULT_SOURCE TRACKCAL_LIBFUZZER)
 set(TC_SAN -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
 add_compile_options(-g ${TC_SAN} -Wall -Wextra -Wno-unused-parameter)
+# To fuzz past a known, reported bug, e.g.
+#   -DFUZZ_EXTRA_FLAGS="-fsanitize-recover=float-cast-overflow" plus UBSAN_OPTIONS=suppressions=FILE
+set(FUZZ_EXTRA_FLAGS "" CACHE STRING "extra compile flags for the fuzz build")
+separate_arguments(_fuzz_extra UNIX_COMMAND "${FUZZ_EXTRA_FLAGS}")
+add_compile_options(${_fuzz_extra})
 add_link_options(${TC_SAN})
 
 find_package(PkgConfig REQUIRED)

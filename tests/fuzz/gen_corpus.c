@@ -4,6 +4,7 @@
  *   flock/, fastrak/           device output captured from the emulator after the
  *                              daemon's start-up state machine brought it up
  *   devemu_flock/, devemu_fastrak/   the host bytes of those same sessions
+ *   startup/                   the device's replies during those start-ups
  *   proto/                     every message type from tcw_encode, single and batched
  *   scene/                     the bundled scene texts
  * Each file starts with the harness's header bytes (see each fuzz_<name>.c).
@@ -53,8 +54,8 @@ static int sample(void *ctx, int sensor, int64_t t_ns, tc_pose *out_truth, tc_po
 }
 
 typedef struct {
-    uint8_t host[CAP], dev[CAP];
-    size_t nhost, ndev;
+    uint8_t host[CAP], dev[CAP], boot[CAP];
+    size_t nhost, ndev, nboot; /* host bytes; device bytes after / during start-up */
 } session;
 
 static void append(uint8_t *dst, size_t *n, const uint8_t *src, size_t k)
@@ -97,6 +98,7 @@ static int flock_session(const tcd_flock_cfg *dc, const tcsim_flock_cfg *ec, int
         now += 1000000;
         tcsim_flock_emu_tick(&emu, now, sample, NULL, &out);
         append(rx, &nrx, out.buf, out.len);
+        append(s->boot, &s->nboot, out.buf, out.len);
     }
     if (r != TCD_STEP_DONE)
         return -1;
@@ -136,6 +138,7 @@ static int fastrak_session(const tcd_fastrak_cfg *dc, const tcsim_fastrak_cfg *e
         now += 1000000;
         tcsim_fastrak_emu_tick(&emu, now, sample, NULL, &out);
         append(rx, &nrx, out.buf, out.len);
+        append(s->boot, &s->nboot, out.buf, out.len);
     }
     if (r != TCD_STEP_DONE)
         return -1;
@@ -192,6 +195,9 @@ static void gen_flock(void)
         put("flock", nm, h, 4, mixed, m);
         uint8_t eh[2] = {(uint8_t)((ec.nbirds - 1) | ec.erc << 5), 0x5a};
         put("devemu_flock", cases[i].name, eh, 2, s.host, s.nhost);
+        uint8_t sh[2] = {(uint8_t)((dc.nbirds - 1) << 1 | dc.erc << 5 | 1u << 6 | 1u << 7), 0x01};
+        snprintf(nm, sizeof nm, "flock-%s", cases[i].name);
+        put("startup", nm, sh, 2, s.boot, s.nboot);
     }
 }
 
@@ -225,6 +231,9 @@ static void gen_fastrak(void)
         uint8_t eh[2] = {(uint8_t)(n - 1), 0x77};
         snprintf(nm, sizeof nm, "stations-%d", n);
         put("devemu_fastrak", nm, eh, 2, s.host, s.nhost);
+        uint8_t sh[2] = {(uint8_t)(1u | (unsigned)(n - 1) << 1 | 1u << 6), 0x02};
+        snprintf(nm, sizeof nm, "fastrak-stations-%d", n);
+        put("startup", nm, sh, 2, s.boot, s.nboot);
     }
 }
 
