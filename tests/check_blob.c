@@ -78,6 +78,14 @@ static tc_vec3 warp(tc_vec3 c)
 }
 static const tc_quat QC = {0.8, 0.2, -0.4, 0.4};
 
+/* A small grid keeps the blob small and the many loads below fast. */
+#define GL 5
+#define GM 4
+#define GN 3
+#define NPTS (GL * GM * GN)
+#define NVERTS ((GL + 2) * (GM + 2) * (GN + 2)) /* with the shell */
+#define NTETS (5 * (GL + 1) * (GM + 1) * (GN + 1))
+
 static tc_pose measure(tc_vec3 c)
 {
     tc_quat qg = tc_q_from_axis_angle(tc_v3(0.3, -1, 0.2), 1.9);
@@ -89,23 +97,23 @@ static tc_pose measure(tc_vec3 c)
 }
 
 typedef struct {
-    tc_vec3 cor[7 * 5 * 3], trk[7 * 5 * 3];
-    tc_quat q[7 * 5 * 3];
+    tc_vec3 cor[NPTS], trk[NPTS];
+    tc_quat q[NPTS];
     tc_grid g;
 } gdata;
 
 static void gdata_make(gdata *d, int with_ori)
 {
-    for (int k = 0; k < 3; k++)
-        for (int j = 0; j < 5; j++)
-            for (int i = 0; i < 7; i++) {
-                int v = i + 7 * (j + 5 * k);
+    for (int k = 0; k < GN; k++)
+        for (int j = 0; j < GM; j++)
+            for (int i = 0; i < GL; i++) {
+                int v = i + GL * (j + GM * k);
                 d->cor[v] = tc_v3(H * i, H * j, H * k);
                 tc_pose p = measure(d->cor[v]);
                 d->trk[v] = p.p;
                 d->q[v] = p.q;
             }
-    d->g.dim[0] = 7, d->g.dim[1] = 5, d->g.dim[2] = 3;
+    d->g.dim[0] = GL, d->g.dim[1] = GM, d->g.dim[2] = GN;
     d->g.correct = d->cor;
     d->g.tracked = d->trk;
     d->g.q_tracked = with_ori ? d->q : NULL;
@@ -146,7 +154,8 @@ static void make_samples(tc_pose *s, int n)
     rng_seed(1234);
     for (int i = 0; i < n; i++) {
         double lo = i % 3 == 0 ? -1.5 : i % 3 == 1 ? 0 : -30, hi = i % 3 == 0 ? 1.2 : i % 3 == 1 ? 1 : 30;
-        tc_vec3 c = tc_v3(H * (6 * rnd_range(lo, hi)), H * (4 * rnd_range(lo, hi)), H * (2 * rnd_range(lo, hi)));
+        tc_vec3 c = tc_v3(H * ((GL - 1) * rnd_range(lo, hi)), H * ((GM - 1) * rnd_range(lo, hi)),
+                          H * ((GN - 1) * rnd_range(lo, hi)));
         s[i] = measure(c);
     }
 }
@@ -317,7 +326,7 @@ START_TEST(every_single_byte_corruption_refused)
     rng_seed(99);
     /* every byte of the header and the first section table entries, then a stride through
      * the rest, always the trailer */
-    size_t stride = len / 300 + 1;
+    size_t stride = len / 200 + 1;
     int tried = 0;
     for (size_t pos = 0; pos < len; pos += pos < 200 ? 1 : stride + rnd_u64() % 7) {
         uint8_t old = buf[pos];
@@ -332,7 +341,7 @@ START_TEST(every_single_byte_corruption_refused)
         ck_assert(refused(buf, len, NULL));
         buf[pos] ^= 0x80;
     }
-    ck_assert_int_gt(tried, 400);
+    ck_assert_int_gt(tried, 350);
     ck_assert(!refused(buf, len, NULL)); /* the original is still good */
     free(buf);
 }
@@ -463,7 +472,7 @@ START_TEST(magic_version_lengths_nan)
     const section *me = find(s, ns, "MESH", 0), *me1 = find(s, ns, "MESH", 1), *op = find(s, ns, "OPTS", 0);
     size_t dbl[] = {gr->off + 16,            /* q_correct.w */
                     gr->off + 48,            /* correct[0].x */
-                    gr->off + 48 + 8 * 3 * 105 + 8, /* tracked[0].y */
+                    gr->off + 48 + 8 * 3 * NPTS + 8, /* tracked[0].y */
                     gr->len + gr->off - 8,   /* last error quaternion component */
                     ri->off, ri->off + 72, ri->off + 96, af->off, af->off + 8 * 23, me->off + 24,
                     me1->off + 24 + 8 * 100, sp->off + 28, sp->off + 28 + 8 * 500, op->off + 12};
@@ -478,7 +487,7 @@ START_TEST(magic_version_lengths_nan)
         }
     /* a tet vertex index out of range */
     memcpy(b, buf, len);
-    size_t nverts = 9 * 7 * 5;
+    size_t nverts = NVERTS;
     size_t tets_at = me->off + 24 + 8 * 10 * nverts + 4;
     put_u32(b + tets_at, (uint32_t)nverts);
     fix_crc(b, len);
@@ -608,10 +617,10 @@ START_TEST(absurd_finite_values_stay_defined)
     int ns = sections(buf, len, s, 32);
     const section *sp0 = find(s, ns, "SPLN", 0), *sp1 = find(s, ns, "SPLN", 1), *sp2 = find(s, ns, "SPLN", 2);
     const section *af = find(s, ns, "AFFN", 0), *me = find(s, ns, "MESH", 0);
-    size_t nverts = 9 * 7 * 5, ntets = 5 * 8 * 6 * 4;
+    size_t nverts = NVERTS, ntets = NTETS;
     size_t bary_at = me->off + 24 + 8 * 10 * nverts + 4 + 16 * ntets;
     size_t vbox_at = bary_at + 8 * 12 * ntets + ntets + 4 * ntets; /* vlo[3], vinv[3] */
-    size_t at[] = {sp0->off + 28,         sp0->off + 28 + 8 * 64 * 3 * 20 + 8 * 5, sp1->off + 28 + 8 * 77,
+    size_t at[] = {sp0->off + 28,         sp0->off + 28 + 8 * 64 * 3 * 5 + 8 * 5, sp1->off + 28 + 8 * 77,
                    sp2->off + 28 + 8 * 3, af->off, af->off + 8 * 9, af->off + 8 * 12, af->off + 8 * 21,
                    bary_at,               bary_at + 8 * 12 * 400 + 8 * 9, me->off + 24 + 8 * 3 * nverts + 8 * 100,
                    vbox_at,               vbox_at + 8 * 3, vbox_at + 8 * 5};

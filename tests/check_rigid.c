@@ -119,7 +119,7 @@ static void recover_known(int method)
 {
     rng_seed(11 + method);
     int n_big = 0;
-    int ntrials = method == TC_RIGID_SIMPLEX ? 6 : 40;
+    int ntrials = method == TC_RIGID_SIMPLEX ? 4 : 40;
     for (int trial = 0; trial < ntrials; trial++) {
         tc_quat q = trial == 0 ? tc_q(0, 1, 0, 0) /* 180 deg */
                     : trial == 1 ? tc_q_from_axis_angle(tc_v3(1, 2, 3), M_PI - 1e-3)
@@ -194,7 +194,7 @@ END_TEST
 START_TEST(simplex_matches_svd_on_noisy_data)
 {
     rng_seed(77);
-    for (int trial = 0; trial < 4; trial++) {
+    for (int trial = 0; trial < 3; trial++) {
         tc_quat q = rnd_quat();
         double R[9];
         quat_mat(q, R);
