@@ -677,6 +677,59 @@ START_TEST(level2_continuous_through_shell)
 }
 END_TEST
 
+/* The average tetrahedrization is the mean of A and B where both contain the sample and
+ * whichever one contains it elsewhere (the grid's outer faces are split differently by A
+ * and B, so near a warped face only one may). Checked against separate A and B builds,
+ * shell off so the grid boundary is the mesh boundary. */
+START_TEST(average_is_mean_of_A_and_B)
+{
+    model m;
+    model_init(&m, WARP_FULL, 7, 5, 3);
+    gdata g;
+    gdata_make(&g, &m, 1);
+    tc_build_options o;
+    tc_build_options_default(&o);
+    o.shell = 0;
+    o.tets = TC_TETS_A;
+    tc_calib *ca = build_ok(&g.grid, &o, NULL);
+    o.tets = TC_TETS_B;
+    tc_calib *cb = build_ok(&g.grid, &o, NULL);
+    o.tets = TC_TETS_AVERAGE;
+    tc_calib *cm = build_ok(&g.grid, &o, NULL);
+    rng_seed(111);
+    int both = 0, one = 0, none = 0;
+    for (int s = 0; s < 3000; s++) {
+        /* near a boundary face: one coordinate within 0.05 cells of it */
+        double u[3] = {rnd_range(0, 6), rnd_range(0, 4), rnd_range(0, 2)};
+        int a = s % 3;
+        u[a] = (rnd() < 0.5 ? 0 : m.dim[a] - 1) + rnd_range(-0.05, 0.05);
+        tc_pose in = measure(&m, lattice(&m, u[0], u[1], u[2]));
+        tc_result r1 = apply_ok(cm, 1, -1, 0, in);
+        tc_result ra = apply_ok(ca, 2, -1, 0, in), rb = apply_ok(cb, 2, -1, 0, in), rm = apply_ok(cm, 2, -1, 0, in);
+        int ina = ra.region != TC_REGION_OUTSIDE, inb = rb.region != TC_REGION_OUTSIDE;
+        if (ina && inb) {
+            both++;
+            tc_vec3 want = tc_v3_scale(tc_v3_add(tc_v3_sub(ra.pose.p, r1.pose.p), tc_v3_sub(rb.pose.p, r1.pose.p)), 0.5);
+            ck_assert(dist(tc_v3_sub(rm.pose.p, r1.pose.p), want) < 1e-12 * H);
+        } else if (ina || inb) {
+            one++;
+            const tc_result *only = ina ? &ra : &rb;
+            ck_assert_msg(dist(rm.pose.p, only->pose.p) < 1e-12 * H, "sample %d: average %.3g from the only mesh", s,
+                          dist(rm.pose.p, only->pose.p));
+            ck_assert(qangle(rm.pose.q, only->pose.q) < 1e-12);
+        } else {
+            none++;
+            ck_assert_int_eq(rm.region, TC_REGION_OUTSIDE);
+        }
+    }
+    ck_assert_msg(one > 20 && both > 100 && none > 100, "both %d one %d none %d", both, one, none);
+    tc_calib_destroy(ca);
+    tc_calib_destroy(cb);
+    tc_calib_destroy(cm);
+    gdata_free(&g);
+}
+END_TEST
+
 /* ---- exactness against the model ---- */
 
 /* Barycentric interpolation of error vectors is exact for an affine warp, so level 2 returns
@@ -1159,6 +1212,7 @@ static Suite *calib_suite(void)
     add_case(s, "flat_tracked_grid_refused", flat_tracked_grid_refused);
     add_case(s, "level2_continuity", level2_continuity);
     add_case(s, "level2_continuous_through_shell", level2_continuous_through_shell);
+    add_case(s, "average_is_mean_of_A_and_B", average_is_mean_of_A_and_B);
     add_case(s, "affine_warp_exact", affine_warp_exact);
     add_case(s, "poly_warp_level3_exact", poly_warp_level3_exact);
     add_case(s, "level3_beats_level2_smooth", level3_beats_level2_smooth);
