@@ -368,7 +368,9 @@ void tcd_device_spec_format(const tcd_device_spec *dev, char *buf, size_t len)
     }
     if (n > 0 && (size_t)n < len && dev->baud)
         n += snprintf(buf + n, len - (size_t)n, ",baud=%d", dev->baud);
-    if (n > 0 && (size_t)n < len && dev->jump != TCD_DEFAULT_JUMP_IN)
+    /* Always written: omitting the default would break format -> parse -> format when a
+     * value within %g's precision of the default was parsed. */
+    if (n > 0 && (size_t)n < len)
         n += snprintf(buf + n, len - (size_t)n, ",jump=%g", dev->jump);
     if (n > 0 && (size_t)n < len && dev->fast_startup)
         snprintf(buf + n, len - (size_t)n, ",fast");
