@@ -541,6 +541,24 @@ START_TEST(unknown_section_and_minor_version_accepted)
     fix_crc(b, nlen);
     tc_calib *l = NULL;
     char err[256];
+    /* a known section with bytes its reader does not consume (length, total and CRC all
+     * consistent) is inconsistent, not an extension: refused */
+    {
+        section sc[32];
+        int nsc = sections(buf, len, sc, 32);
+        const section *op = find(sc, nsc, "OPTS", 0);
+        size_t plen = len + 8;
+        uint8_t *pb = calloc(plen, 1);
+        memcpy(pb, buf, op->off + op->len);
+        memcpy(pb + op->off + op->len + 8, buf + op->off + op->len, len - (op->off + op->len));
+        put_u64(pb + op->hdr + 8, op->len + 8);
+        put_u64(pb + 16, plen);
+        fix_crc(pb, plen);
+        ck_assert(refused(pb, plen, NULL));
+        tc_calib_load(pb, plen, &l, NULL, err, sizeof err);
+        ck_assert_msg(strstr(err, "OPTS") != NULL, "message does not name the section: %s", err);
+        free(pb);
+    }
     ck_assert_msg(tc_calib_load(b, nlen, &l, NULL, err, sizeof err) == TC_OK, "refused: %s", err);
     same_results(c, l);
     ck_assert_uint_eq(tc_calib_id(l), crc32_bitwise(b, nlen - 4));
