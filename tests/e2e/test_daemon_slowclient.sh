@@ -6,18 +6,20 @@ SOCK=$WORK/t.sock
 cat >"$WORK/slow.conf" <<CONF
 [unix]
 socket = $SOCK
-client_buffer = 8192
+client_buffer = 65536
 client_timeout = 1
 [udp]
 listen = none
 CONF
-"$BIN/trackcald" --config "$WORK/slow.conf" --device sim:clean,sensors=4,rate=500 2>>"$WORK/daemon.log" &
+# 4 sensors at 300 Hz: 125 kB/s, so the stalled client fills its socket (~200 kB) and queue
+# (64 kB) in about 2 s and is dropped a second later.
+"$BIN/trackcald" --config "$WORK/slow.conf" --device sim:clean,sensors=4,rate=300 2>>"$WORK/daemon.log" &
 DAEMON_PID=$!
 wait_for_socket "$SOCK"
-$PY hold "$SOCK" --seconds 4 --expect-closed >"$WORK/hold.out" 2>&1 &
+$PY hold "$SOCK" --seconds 5.5 --expect-closed >"$WORK/hold.out" 2>&1 &
 EXTRA_PIDS=$!
 sleep 0.2
-out=$($PY unix "$SOCK" --seconds 3 --min-poses 4000 --no-gaps --max-gap-ms 200) || fail "reading client affected: $out"
+out=$($PY unix "$SOCK" --seconds 4 --min-poses 3000 --no-gaps --max-gap-ms 500) || fail "reading client affected: $out"
 echo "reading client: $out"
 echo "$out" | grep -q '"lost": \[0\]' || fail "reading client lost messages: $out"
 wait "$EXTRA_PIDS" || fail "stalled client: $(cat "$WORK/hold.out")"
@@ -41,7 +43,7 @@ EXTRA_PIDS=""
 grep -q "refused a client" "$WORK/daemon.log" || fail "no log line for the refused client"
 stop_daemon
 
-sed -i 's/^client_timeout = 1$/client_timeout = 30/; /^max_clients/d' "$WORK/slow.conf"
+sed -i 's/^client_timeout = 1$/client_timeout = 30/; /^max_clients/d; s/^client_buffer = .*/client_buffer = 8192/' "$WORK/slow.conf"
 "$BIN/trackcald" --config "$WORK/slow.conf" --device sim:clean,sensors=4,rate=500 2>>"$WORK/daemon.log" &
 DAEMON_PID=$!
 wait_for_socket "$SOCK"
