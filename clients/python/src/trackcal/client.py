@@ -363,7 +363,8 @@ class UdpClient(Client):
             raise
         sock.setblocking(False)
         super().__init__(sock)
-        self.address = addr
+        self.address = addr                      # the daemon's
+        self.local_address = sock.getsockname()  # ours: the subscription's key at the daemon
         self.lease_ms = lease_ms
         self.options = (P.Option.RAW if raw else 0) | (P.Option.STATUS if status else 0)
         self.nonce = secrets.randbits(64)
