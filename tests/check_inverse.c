@@ -143,10 +143,11 @@ END_TEST
 START_TEST(test_simplex_default_cap)
 {
     /* max_steps 0 selects TC_SIMPLEX_DEFAULT_STEPS, which must let the simplex meet the
-     * pipeline's tolerances from a level-2-like start nearly always */
+     * pipeline's simplex tolerance (1e-6 cell, calib.c) from a level-2-like start nearly
+     * always */
     tc_tricubic sp;
     warped_grid(77, 0.3, &sp);
-    tc_inverse_params prm = {0, 1e-9, 1e-9 * SPACING, 1e-6};
+    tc_inverse_params prm = {0, 1e-6, 1e-6 * SPACING, 1e-6};
     unsigned long long seed = 12;
     int conv = 0, total = 400;
     for (int q = 0; q < total; q++) {
@@ -161,7 +162,7 @@ START_TEST(test_simplex_default_cap)
         if (r.converged) {
             conv++;
             for (int a = 0; a < 3; a++)
-                ck_assert_double_eq_tol(r.uvw[a], u[a], 1e-8);
+                ck_assert_double_eq_tol(r.uvw[a], u[a], 1e-5);
         }
     }
     ck_assert_int_ge(conv, total * 98 / 100);

@@ -11,6 +11,9 @@
 #define TC_SOLVE_MARGIN 0.25
 /* ...and used, with the edge cells' polynomials extrapolated, this far out. */
 #define TC_EXTRAPOLATE 0.1
+/* Stopping tolerances of the level-3 inverse, in cells (and cells x cell size). */
+#define TC_NEWTON_TOL 1e-9
+#define TC_SIMPLEX_TOL 1e-6
 
 const char *tc_strerror(int status)
 {
@@ -401,10 +404,15 @@ int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose
     double u0[3] = {u0v.x, u0v.y, u0v.z};
     for (int a = 0; a < 3; a++)
         u0[a] = fmin(fmax(u0[a], 0.0), c->dim[a] - 1.0);
+    /* Newton reaches 1e-9 cell in ~3 steps. The simplex's cost grows steeply with its
+     * tolerance; SIMPLEX_TOL keeps it far below the tracker's noise (1e-6 cell is ~4e-6 in
+     * on the paper's grid) at about half the steps of 1e-9. */
+    const int simplex = opt->solver == TC_SOLVER_SIMPLEX;
+    const double tol = simplex ? TC_SIMPLEX_TOL : TC_NEWTON_TOL;
     tc_inverse_params prm = {opt->max_steps > 0 ? opt->max_steps
-                             : opt->solver == TC_SOLVER_SIMPLEX ? TC_SIMPLEX_DEFAULT_STEPS
-                                                                : TC_NEWTON_DEFAULT_STEPS,
-                             1e-9, 1e-9 * c->cell, TC_SOLVE_MARGIN};
+                             : simplex                    ? TC_SIMPLEX_DEFAULT_STEPS
+                                                          : TC_NEWTON_DEFAULT_STEPS,
+                             tol, tol * c->cell, TC_SOLVE_MARGIN};
     tc_inverse_result ir;
     if (opt->solver == TC_SOLVER_SIMPLEX)
         tc_inverse_simplex(&c->fwd, p1, u0, &prm, &ir);

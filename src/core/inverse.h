@@ -26,13 +26,11 @@ typedef struct {
 } tc_inverse_params;
 
 #define TC_NEWTON_DEFAULT_STEPS 20
-/* Simplex: the smallest cap (in steps of 25) at which >= 99% of samples meet the stopping
- * test at the pipeline's tolerances (ptol 1e-9, rtol 1e-9 x cell), measured with
- * bench/bench_level3's sampling on six warped 7x5x3 grids from starts 0.05 cell off: at 150
- * 99.8-99.9% (135: 98.7-99.0%, 200: >= 99.995%); mean 112 steps whatever the cap. Agreement
- * with Newton to 1e-4 cell alone is reached at 55, but then no sample meets the test, and
- * the pipeline would flag every one not converged and fall back to level 2. */
-#define TC_SIMPLEX_DEFAULT_STEPS 150
+/* Simplex: the smallest cap (in steps of 25) at which every in-grid sample both meets the
+ * stopping test at the pipeline's simplex tolerance (1e-6 cell, calib.c) and agrees with
+ * Newton to 1e-4 cell: bench/bench_calib, 20000 samples of a warped 7x5x3 grid, mean 75
+ * steps (cap 75: 54%, cap 100: 100%). */
+#define TC_SIMPLEX_DEFAULT_STEPS 100
 
 /* Both: prm->max_steps <= 0 means the solver's default cap. uvw0 is clamped into the box
  * first. Return TC_OK (the outcome is in out) or TC_ERR_ARG (NULL pointer, ncomp != 3,
