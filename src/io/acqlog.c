@@ -176,7 +176,7 @@ int tc_acqlog_parse(const char *text, size_t len, const char *name, tc_acqlog *l
         pt->k = (int)idx[2];
         pt->correct = tc_v3(v[0], v[1], v[2]);
         pt->tracked.p = tc_v3(v[3], v[4], v[5]);
-        pt->tracked.q = tc_q_normalize(q);
+        pt->tracked.q = q; /* as written: reformatting gives the same bytes (the grid reader renormalizes) */
         pt->n = (int)n;
         pt->sd_pos = sd[0];
         pt->sd_angle_deg = sd[1];

@@ -12,7 +12,9 @@
  * A later line for the same i,j,k supersedes an earlier one (a redo). A last line without
  * its newline is a torn append (the process died inside write()): it is dropped, and
  * valid_len says where the intact part ends. The complete grid (every box point once, i
- * fastest) is what tcal-build reads; it keeps the extra columns, which tcal-build ignores. */
+ * fastest) is what tcal-build reads; it keeps the extra columns, which tcal-build ignores.
+ * Numbers are kept exactly as read (quaternions only checked, not renormalized), so a point
+ * formatted again is byte-identical to its journal line. */
 #ifndef TC_ACQLOG_H
 #define TC_ACQLOG_H
 
