@@ -5,6 +5,10 @@
  * solvers) on a few poses returns TC_OK with a finite position and a unit
  * quaternion, and save -> load -> save reproduces the same bytes and id.
  * A blob that does not load must say why in err.
+ *
+ * The input is loaded twice: as it is (the checksum and length checks themselves),
+ * and with its total-length field and CRC-32 trailer fixed up, so that mutations
+ * reach the section parsers behind the checksum.
  */
 #include "fuzz_common.h"
 
@@ -58,7 +62,37 @@ static void check_apply(const tc_calib *c)
     }
 }
 
+/* CRC-32 IEEE (zlib's crc32), bit by bit: an implementation independent of blob.c's. */
+static uint32_t crc32_bitwise(const uint8_t *p, size_t n)
+{
+    uint32_t crc = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; i++) {
+        crc ^= p[i];
+        for (int k = 0; k < 8; k++)
+            crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
+    }
+    return ~crc;
+}
+
+static void load_one(const uint8_t *data, size_t size);
+
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    load_one(data, size);
+    if (size >= 28) {
+        uint8_t *fixed = (uint8_t *)fuzz_dup(data, size);
+        for (int i = 0; i < 8; i++)
+            fixed[16 + i] = (uint8_t)((uint64_t)size >> (8 * i));
+        uint32_t crc = crc32_bitwise(fixed, size - 4);
+        for (int i = 0; i < 4; i++)
+            fixed[size - 4 + i] = (uint8_t)(crc >> (8 * i));
+        load_one(fixed, size);
+        free(fixed);
+    }
+    return 0;
+}
+
+static void load_one(const uint8_t *data, size_t size)
 {
     uint8_t *buf = (uint8_t *)fuzz_dup(data, size);
     tc_calib *c = NULL;
@@ -72,7 +106,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         FUZZ_CHECK(c == NULL);
         FUZZ_CHECK(fuzz_terminated(err, sizeof err) && err[0] != '\0');
         FUZZ_CHECK(tc_strerror(rc) != NULL);
-        return 0;
+        return;
     }
     FUZZ_CHECK(c != NULL);
     check_apply(c);
@@ -95,5 +129,4 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     free(b2);
     tc_calib_destroy(c2);
     tc_calib_destroy(c);
-    return 0;
 }
