@@ -93,31 +93,32 @@ int main(int argc, char **argv)
         return EXIT_USAGE;
     }
     char err[512];
-    tc_calib *cal;
+    int rc = EXIT_DATA;
+    tc_calib *cal = NULL;
+    char *text = NULL, *obuf = NULL;
+    size_t len, olen = 0;
+    tc_csv csv = {0};
+    FILE *out = NULL;
     if (tc_calfile_load(argv[optind], &cal, NULL, err, sizeof err) != TC_OK) {
         fprintf(stderr, "tcal-apply: %s\n", err);
-        return EXIT_DATA;
+        goto out;
     }
-    char *text;
-    size_t len;
     if (tc_read_file(in_path, &text, &len, 1u << 30, err, sizeof err) != 0) {
         fprintf(stderr, "tcal-apply: %s\n", err);
-        return EXIT_DATA;
+        goto out;
     }
     const char *in_name = strcmp(in_path, "-") == 0 ? "<stdin>" : in_path;
-    tc_csv csv;
     if (tc_csv_parse(text, len, in_name, &csv, err, sizeof err) != 0) {
         fprintf(stderr, "tcal-apply: %s\n", err);
-        return EXIT_DATA;
+        goto out;
     }
-    free(text);
     static const char *const need[7] = {"x", "y", "z", "qw", "qx", "qy", "qz"};
     int col[7];
     for (int i = 0; i < 7; i++)
         if ((col[i] = tc_csv_col(&csv, need[i])) < 0) {
             fprintf(stderr, "tcal-apply: %s:%d: header lacks column '%s' (need x,y,z,qw,qx,qy,qz)\n", in_name,
                     csv.header_line, need[i]);
-            return EXIT_DATA;
+            goto out;
         }
     static const char *const added[3] = {"level", "region", "flags"};
     int acol[3];
@@ -135,12 +136,10 @@ int main(int argc, char **argv)
     if (max_steps)
         ao.max_steps = (int)max_steps;
 
-    char *obuf = NULL;
-    size_t olen = 0;
-    FILE *out = out_path ? open_memstream(&obuf, &olen) : stdout;
+    out = out_path ? open_memstream(&obuf, &olen) : stdout;
     if (!out) {
         fprintf(stderr, "tcal-apply: out of memory\n");
-        return EXIT_DATA;
+        goto out;
     }
     for (int i = 0; i < ncols; i++) {
         if (i)
@@ -155,20 +154,20 @@ int main(int argc, char **argv)
             if (tc_parse_double(csv.cell[r][col[i]], &v[i]) != 0) {
                 fprintf(stderr, "tcal-apply: %s:%d: column '%s': expected a finite number, got '%s'\n", in_name,
                         csv.row_line[r], need[i], csv.cell[r][col[i]]);
-                return EXIT_DATA;
+                goto out;
             }
         tc_pose in = {{v[0], v[1], v[2]}, {v[3], v[4], v[5], v[6]}};
         double qn = tc_q_norm(in.q);
         if (fabs(qn - 1) > TC_QUAT_NORM_TOL) {
             fprintf(stderr, "tcal-apply: %s:%d: quaternion has norm %.6g, expected 1 within %g\n", in_name,
                     csv.row_line[r], qn, TC_QUAT_NORM_TOL);
-            return EXIT_DATA;
+            goto out;
         }
         in.q = tc_q_normalize(in.q);
         tc_result res;
         if (tc_calib_apply(cal, &ao, &in, &res) != TC_OK) {
             fprintf(stderr, "tcal-apply: %s:%d: sample rejected\n", in_name, csv.row_line[r]);
-            return EXIT_DATA;
+            goto out;
         }
         const double o[7] = {res.pose.p.x, res.pose.p.y, res.pose.p.z, res.pose.q.w,
                              res.pose.q.x, res.pose.q.y, res.pose.q.z};
@@ -192,17 +191,23 @@ int main(int argc, char **argv)
         fputc('\n', out);
     }
     if (out_path) {
-        if (fclose(out) != 0 || tc_atomic_write(out_path, obuf, olen, err, sizeof err) != 0) {
-            fprintf(stderr, "tcal-apply: %s\n", err);
-            free(obuf);
-            return EXIT_DATA;
+        int bad = fclose(out) != 0;
+        out = NULL;
+        if (bad || tc_atomic_write(out_path, obuf, olen, err, sizeof err) != 0) {
+            fprintf(stderr, "tcal-apply: %s\n", bad ? "out of memory" : err);
+            goto out;
         }
-        free(obuf);
     } else if (fflush(stdout) != 0 || ferror(stdout)) {
         fprintf(stderr, "tcal-apply: write error on standard output\n");
-        return EXIT_DATA;
+        goto out;
     }
+    rc = 0;
+out:
+    if (out && out != stdout)
+        fclose(out);
+    free(obuf);
+    free(text);
     tc_csv_fini(&csv);
     tc_calib_destroy(cal);
-    return 0;
+    return rc;
 }

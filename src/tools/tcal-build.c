@@ -95,6 +95,10 @@ static int info(const char *path)
            tc_name_of(tc_names_end, o->spline_end), tc_name_of(tc_names_solver, o->solver), o->max_steps,
            tc_name_of(tc_names_pos, o->pos_interp), tc_name_of(tc_names_ori, o->ori_interp));
     tc_calib_destroy(cal);
+    if (fflush(stdout) != 0 || ferror(stdout)) {
+        fprintf(stderr, "tcal-build: write error on standard output\n");
+        return EXIT_DATA;
+    }
     return 0;
 }
 

@@ -178,5 +178,9 @@ int main(int argc, char **argv)
     free(oe);
     tc_testfile_fini(&tf);
     tc_calib_destroy(cal);
+    if (fflush(stdout) != 0 || ferror(stdout)) {
+        fprintf(stderr, "tcal-eval: write error on standard output\n");
+        return EXIT_DATA;
+    }
     return 0;
 }
