@@ -150,10 +150,11 @@ def cmd_unix(a):
     s.settimeout(0.2)
     st = Stats(a.max_jump, a.sensors)
     buf = b""
-    end = time.monotonic() + a.seconds
+    slow_end = time.monotonic() + a.seconds
+    end = slow_end + a.drain
     first = True
     while time.monotonic() < end:
-        if a.read_delay:
+        if a.read_delay and time.monotonic() < slow_end:
             time.sleep(a.read_delay)
         try:
             chunk = s.recv(a.read_size)
@@ -178,7 +179,7 @@ def report(st, a):
     summary = dict(poses=len(st.poses), status=len(st.status), seq_gaps=st.seq_gaps,
                    calib_ids=["%08x" % i for i in ids], max_gap_ms=round(st.max_gap_s * 1000, 1),
                    levels=sorted({p["level"] for p in st.poses}),
-                   lost=[x["msgs_lost"] for x in st.status][-1:] or [0],
+                   lost=[max([x["msgs_lost"] for x in st.status] or [0])],
                    dropped=max([x["records_dropped"] for x in st.status] or [0]),
                    states=sorted({x["state"] for x in st.status}))
     print(json.dumps(summary))
@@ -491,6 +492,7 @@ def main():
         p.add_argument("--min-dropped", type=int, default=0)
         p.add_argument("--read-delay", type=float, default=0.0)
         p.add_argument("--read-size", type=int, default=65536)
+        p.add_argument("--drain", type=float, default=0.0)
         p.add_argument("--min-lost", type=int, default=0)
     p = sub.add_parser("udp-abuse")
     p.add_argument("host")

@@ -48,9 +48,10 @@ sed -i 's/^client_timeout = 1$/client_timeout = 30/; /^max_clients/d; s/^client_
 DAEMON_PID=$!
 wait_for_socket "$SOCK"
 # A client that reads, but too slowly (small reads with pauses): it loses whole messages, sees
-# them as seq gaps and in its STATUS, and its stream never contains a partial message (the
-# queue wraps around while it is never empty).
-out=$($PY unix "$SOCK" --seconds 3 --read-delay 0.01 --read-size 500 --min-poses 100 --min-lost 1) \
+# them as seq gaps, and its stream never contains a partial message (the queue wraps around
+# while it is never empty). Then it catches up and a later STATUS reports the loss (while the
+# queue was full, STATUS messages were lost too).
+out=$($PY unix "$SOCK" --seconds 3 --read-delay 0.01 --read-size 500 --drain 1.5 --min-poses 100 --min-lost 1) \
     || fail "slow reader: $out"
 echo "slow reader: $out"
 stop_daemon
