@@ -998,14 +998,9 @@ START_TEST(folded_grid_reported)
                 flagged++;
         }
     }
-#ifdef QA_KNOWN_BUG_FOLD_FLAG
-    /* Fails today: a sample inside an inverted tet is always also inside two positive tets
-     * (the mesh's covering degree is 1), the lookup prefers those, so TC_FLAG_FOLDED is never
-     * raised for an interior fold. Reported to the lead; enable with -DQA_KNOWN_BUG_FOLD_FLAG. */
+    /* A sample inside an inverted tet is also inside positive ones that the lookup prefers;
+     * TC_TET_NEARFOLD is what flags it. */
     ck_assert_int_gt(flagged, 0);
-#else
-    (void)flagged;
-#endif
     tc_calib_destroy(c);
     /* the same for a strong smooth fold: a whole layer pushed through its neighbour */
     gdata_free(&g);

@@ -339,13 +339,9 @@ START_TEST(grid_bad_inputs)
 }
 END_TEST
 
-/* Shape errors. The messages name the file and what was expected; they carry no line
- * number today (there is no single offending line) — see QA_STRICT_FILE_LINE. */
-#ifdef QA_STRICT_FILE_LINE
-#define SHAPE_LINE 1 /* any line at all: the check below then demands "g.csv:N:" */
-#else
-#define SHAPE_LINE 0
-#endif
+/* Shape errors have no single offending line: the message cites the header (or the last
+ * row, for a missing point) so every error reads "file:line: ...". */
+#define SHAPE_LINE 1
 static void grid_bad_shape(const char *s, const char *const *needles)
 {
     tc_gridfile g;

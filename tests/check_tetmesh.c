@@ -780,11 +780,14 @@ START_TEST(test_folded_detected)
             tc_quat dq;
             int folded;
             REQ_INT(tc_tetmesh_correct(&m, p, &dp, &dq, NULL, &folded), ==, t1);
-            REQ_INT(folded, ==, (m.tflags[t1] & TC_TET_INVERTED) != 0);
+            REQ_INT(folded, ==, (m.tflags[t1] & (TC_TET_INVERTED | TC_TET_NEARFOLD)) != 0);
+            /* a point covered twice lies in an inverted tet: it must be flagged */
+            if (ncont >= 2)
+                REQ_INT(folded, ==, 1);
             folded_hits += folded;
         }
         REQ_INT(multi, >, 0); /* the fold really covers some points twice */
-        (void)folded_hits;
+        REQ_INT(folded_hits, >, 0);
         tc_tetmesh_fini(&m);
     }
     grid_free(&g);

@@ -519,7 +519,7 @@ static int read_mesh(rbuf *r, tc_calib *c, tc_tetmesh *m)
     memcpy(m->tflags, r->p + r->pos, (size_t)m->ntets);
     r->pos += (size_t)m->ntets;
     for (int t = 0; t < m->ntets; t++)
-        if (m->tflags[t] & ~(TC_TET_SHELL | TC_TET_INVERTED | TC_TET_DEGENERATE))
+        if (m->tflags[t] & ~(TC_TET_SHELL | TC_TET_INVERTED | TC_TET_DEGENERATE | TC_TET_NEARFOLD))
             return r_fail(r, "mesh tet %d has unknown flags 0x%02x", t, m->tflags[t]);
     m->tcell = r_i32s(r, (size_t)m->ntets, 0, ncells - 1, "mesh tet cell");
     r_f64_into(r, m->vlo, 3, "voxel origin");

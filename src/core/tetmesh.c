@@ -222,12 +222,56 @@ static int alloc_mesh(tc_tetmesh *m)
 }
 
 /* Everything after the vertices: tets, barycentric maps, flags, index. */
+static inline int vox_coord(const tc_tetmesh *m, int a, double x);
+static void tet_box(const tc_tetmesh *m, int t, double lo[3], double hi[3]);
+
+static int boxes_overlap(const double alo[3], const double ahi[3], const double blo[3], const double bhi[3])
+{
+    for (int a = 0; a < 3; a++)
+        if (ahi[a] < blo[a] || bhi[a] < alo[a])
+            return 0;
+    return 1;
+}
+
+/* Set TC_TET_NEARFOLD around every inverted tet (see tetmesh.h), using the voxel index. */
+static void mark_near_folds(tc_tetmesh *m)
+{
+    for (int t = 0; t < m->ntets; t++) {
+        if (!(m->tflags[t] & TC_TET_INVERTED))
+            continue;
+        int first = t - t % 5; /* the five tets of a cell are stored together */
+        for (int u = first; u < first + 5 && u < m->ntets; u++)
+            m->tflags[u] |= TC_TET_NEARFOLD;
+        double lo[3], hi[3];
+        tet_box(m, t, lo, hi);
+        int v0[3], v1[3];
+        for (int a = 0; a < 3; a++) {
+            v0[a] = vox_coord(m, a, lo[a]);
+            v1[a] = vox_coord(m, a, hi[a]);
+        }
+        for (int z = v0[2]; z <= v1[2]; z++)
+            for (int y = v0[1]; y <= v1[1]; y++)
+                for (int x = v0[0]; x <= v1[0]; x++) {
+                    int vx = x + m->vdim[0] * (y + m->vdim[1] * z);
+                    for (int i = m->voff[vx]; i < m->voff[vx + 1]; i++) {
+                        int u = m->vtet[i];
+                        double ulo[3], uhi[3];
+                        tet_box(m, u, ulo, uhi);
+                        if (boxes_overlap(lo, hi, ulo, uhi))
+                            m->tflags[u] |= TC_TET_NEARFOLD;
+                    }
+                }
+    }
+}
+
 static int finish_mesh(tc_tetmesh *m)
 {
     int rc = fill_tets(m);
     if (rc != TC_OK)
         return rc;
     rc = tc_tetmesh_index(m);
+    if (rc == TC_OK)
+        mark_near_folds(m);
     /* Our own arrays: only non-finite or flat geometry gets a format error here. */
     return rc == TC_ERR_FORMAT ? TC_ERR_GRID : rc;
 }
@@ -568,7 +612,7 @@ int tc_tetmesh_correct(const tc_tetmesh *m, tc_vec3 p, tc_vec3 *out_dp, tc_quat 
     if (out_region)
         *out_region = (m->tflags[t] & TC_TET_SHELL) ? TC_REGION_SHELL : TC_REGION_GRID;
     if (out_folded)
-        *out_folded = (m->tflags[t] & TC_TET_INVERTED) != 0;
+        *out_folded = (m->tflags[t] & (TC_TET_INVERTED | TC_TET_NEARFOLD)) != 0;
     return t;
 }
 

@@ -26,7 +26,15 @@
 #include <stdint.h>
 
 /* Per-tet flags. */
-enum { TC_TET_SHELL = 1u << 0, TC_TET_INVERTED = 1u << 1, TC_TET_DEGENERATE = 1u << 2 };
+/* TC_TET_NEARFOLD: the tet's cell has an inverted tet, or the tet's box overlaps an inverted
+ * tet's box. Lookups prefer non-inverted tets, and inside a fold every point of an inverted
+ * tet is also inside positive ones: this bit is what lets those samples be flagged. */
+enum {
+    TC_TET_SHELL = 1u << 0,
+    TC_TET_INVERTED = 1u << 1,
+    TC_TET_DEGENERATE = 1u << 2,
+    TC_TET_NEARFOLD = 1u << 3
+};
 
 typedef struct {
     int dim[3];          /* extended vertex lattice dims */
@@ -81,7 +89,8 @@ int tc_tetmesh_locate(const tc_tetmesh *mesh, tc_vec3 p, double tol, double out_
 
 /* Correction at p (eq. 6), located with TC_TET_TOL: returns the tet index or -1 (outside:
  * dp = 0, dq = identity). out_region: TC_REGION_GRID / SHELL / OUTSIDE; out_folded: tet is
- * inverted. out_region and out_folded may be NULL. No allocation. */
+ * inverted or near a fold (TC_TET_NEARFOLD). out_region and out_folded may be NULL. No
+ * allocation. */
 int tc_tetmesh_correct(const tc_tetmesh *mesh, tc_vec3 p, tc_vec3 *out_dp, tc_quat *out_dq,
                        int *out_region, int *out_folded);
 

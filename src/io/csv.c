@@ -40,11 +40,25 @@ static char *trimmed_dup(const char *s, size_t n)
     return r;
 }
 
+static void free_fields(char **f, int n);
+
 /* Split one line (no newline) into fields. Returns field count, -1 on a quote error,
- * -2 on too many fields, -3 out of memory. */
+ * -2 on too many fields, -3 out of memory; on error nothing stays allocated. */
+static int split_line(const char *s, size_t n, char **out, int max, int *out_nf);
+
 static int split_fields(const char *s, size_t n, char **out, int max)
 {
     int nf = 0;
+    int rc = split_line(s, n, out, max, &nf);
+    if (rc < 0)
+        free_fields(out, nf);
+    return rc;
+}
+
+static int split_line(const char *s, size_t n, char **out, int max, int *out_nf)
+{
+    int nf = 0;
+    *out_nf = 0;
     size_t i = 0;
     for (;;) {
         if (nf >= max)
@@ -82,6 +96,7 @@ static int split_fields(const char *s, size_t n, char **out, int max)
                 return -1;
             }
             out[nf++] = buf;
+            *out_nf = nf;
         } else {
             size_t start = i;
             while (i < n && s[i] != ',')
@@ -90,6 +105,7 @@ static int split_fields(const char *s, size_t n, char **out, int max)
             if (!f)
                 return -3;
             out[nf++] = f;
+            *out_nf = nf;
         }
         if (i >= n)
             break;

@@ -152,14 +152,14 @@ int tc_gridfile_parse(const char *text, size_t len, const char *name, tc_gridfil
         }
     for (int a = 0; a < 3; a++)
         if (dim[a] < 2) {
-            snprintf(err, errlen, "%s: grid has %d point(s) along %s; expected at least 2 per axis", name,
-                     dim[a], idx_names[a]);
+            snprintf(err, errlen, "%s:%d: grid has %d point(s) along %s; expected at least 2 per axis", name,
+                     csv.header_line, dim[a], idx_names[a]);
             goto fail;
         }
     long npts = (long)dim[0] * dim[1] * dim[2];
     if (npts > TC_GRID_MAX_POINTS) {
-        snprintf(err, errlen, "%s: grid %dx%dx%d exceeds %d points", name, dim[0], dim[1], dim[2],
-                 TC_GRID_MAX_POINTS);
+        snprintf(err, errlen, "%s:%d: grid %dx%dx%d exceeds %d points", name, csv.header_line, dim[0], dim[1],
+                 dim[2], TC_GRID_MAX_POINTS);
         goto fail;
     }
     g->correct = calloc((size_t)npts, sizeof *g->correct);
@@ -191,8 +191,8 @@ int tc_gridfile_parse(const char *text, size_t len, const char *name, tc_gridfil
     for (long v = 0; v < npts; v++)
         if (!slot[v]) {
             long i = v % dim[0], j = (v / dim[0]) % dim[1], k = v / ((long)dim[0] * dim[1]);
-            snprintf(err, errlen, "%s: grid point (%ld,%ld,%ld) is missing; a %dx%dx%d box grid needs all %ld",
-                     name, i, j, k, dim[0], dim[1], dim[2], npts);
+            snprintf(err, errlen, "%s:%d: grid point (%ld,%ld,%ld) is missing; a %dx%dx%d box grid needs all %ld",
+                     name, csv.row_line[csv.nrows - 1], i, j, k, dim[0], dim[1], dim[2], npts);
             goto fail;
         }
     g->grid.q_correct = tc_q_identity();

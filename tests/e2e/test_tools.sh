@@ -162,14 +162,10 @@ ok position-only
 if [ -w /dev/full ]; then
     "$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" >/dev/full 2>"$T/err"; rc=$?
     [ $rc -eq 1 ] && grep -q "write error" "$T/err" || fail "tcal-apply to a full disk: exit $rc $(cat "$T/err")"
-    # Known bug (reported): tcal-eval and tcal-build --info exit 0 when their report cannot be
-    # written. Checked when TCAL_QA_KNOWN_BUGS=1.
-    if [ "${TCAL_QA_KNOWN_BUGS:-0}" = 1 ]; then
-        "$BIN/tcal-eval" --json "$T/cal.tcal" "$T/test.csv" >/dev/full 2>/dev/null; rc=$?
-        [ $rc -eq 1 ] || fail "tcal-eval to a full disk: exit $rc"
-        "$BIN/tcal-build" --info "$T/cal.tcal" >/dev/full 2>/dev/null; rc=$?
-        [ $rc -eq 1 ] || fail "tcal-build --info to a full disk: exit $rc"
-    fi
+    "$BIN/tcal-eval" --json "$T/cal.tcal" "$T/test.csv" >/dev/full 2>/dev/null; rc=$?
+    [ $rc -eq 1 ] || fail "tcal-eval to a full disk: exit $rc"
+    "$BIN/tcal-build" --info "$T/cal.tcal" >/dev/full 2>/dev/null; rc=$?
+    [ $rc -eq 1 ] || fail "tcal-build --info to a full disk: exit $rc"
     ok full-disk
 fi
 

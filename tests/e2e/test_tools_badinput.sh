@@ -127,7 +127,7 @@ expect_refusal() {
         "$tool: $file:"*) ;;
         *) fail "$tool $(basename "$file"): message does not name the file: $msg" ;;
         esac
-        if [ "${TCAL_QA_STRICT_LINES:-${TCAL_QA_KNOWN_BUGS:-0}}" = 1 ] && ! [[ "$msg" =~ ^"$tool: $file:"[0-9]+": " ]]; then
+        if ! [[ "$msg" =~ ^"$tool: $file:"[0-9]+": " ]]; then
             fail "$tool $(basename "$file"): no line number: $msg"
         fi
     fi
