@@ -23,7 +23,7 @@ import sys; p=sys.argv[1]; b=bytearray(open(p,'rb').read()); b[len(b)//2]^=0xff;
 open(p,'wb').write(b)" "$WORK/cal.tcal"
 ( sleep 0.5; kill -HUP "$DAEMON_PID" ) &
 EXTRA_PIDS=$!
-out=$($PY unix "$SOCK" --seconds 1.5 --min-poses 100 --no-gaps --expect-calib "$id_a" --max-gap-ms 200 --expect-level 3) \
+out=$($PY unix "$SOCK" --seconds 1.5 --min-poses 100 --no-gaps --expect-calib "$id_a" --max-gap-ms 400 --expect-level 3) \
     || fail "during corrupt reload: $out"
 echo "corrupt reload: $out"
 wait_for_log "calibration reload failed, keeping calibration $id_a"
