@@ -94,10 +94,20 @@ typedef struct {
 } server;
 
 static volatile sig_atomic_t stop_signal;
+static int signal_pipe[2] = {-1, -1};
 
+/* Self-pipe: the loop polls the read end, so a signal arriving anywhere (even just
+ * before the poll) wakes it. (ppoll's atomic mask swap alone was seen to miss a
+ * SIGTERM now and then on this kernel.) */
 static void on_signal(int sig)
 {
+    int saved = errno;
     stop_signal = sig;
+    if (signal_pipe[1] >= 0) {
+        ssize_t r = write(signal_pipe[1], "", 1);
+        (void)r;
+    }
+    errno = saved;
 }
 
 static int64_t mono_ns(void)
@@ -757,12 +767,10 @@ static void accept_clients(server *sv)
 
 static int run(server *sv)
 {
-    sigset_t block, orig;
-    sigemptyset(&block);
-    sigaddset(&block, SIGTERM);
-    sigaddset(&block, SIGINT);
-    sigaddset(&block, SIGHUP);
-    sigprocmask(SIG_BLOCK, &block, &orig);
+    if (pipe2(signal_pipe, O_NONBLOCK | O_CLOEXEC) < 0) {
+        fprintf(stderr, "tcal-sim serve: pipe: %s\n", strerror(errno));
+        return 1;
+    }
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
     sa.sa_handler = on_signal;
@@ -771,16 +779,14 @@ static int run(server *sv)
     sigaction(SIGINT, &sa, NULL);
     sigaction(SIGHUP, &sa, NULL);
     signal(SIGPIPE, SIG_IGN);
-    sigset_t waitmask = orig;
-    sigdelset(&waitmask, SIGTERM);
-    sigdelset(&waitmask, SIGINT);
-    sigdelset(&waitmask, SIGHUP);
 
     while (!stop_signal && !sv->quit) {
-        struct pollfd pfd[3 + MAX_CLIENTS];
-        int who[3 + MAX_CLIENTS];
+        struct pollfd pfd[4 + MAX_CLIENTS];
+        int who[4 + MAX_CLIENTS];
         int nfd = 0;
-        enum { W_MASTER = -1, W_LISTEN = -2, W_STDIN = -3 };
+        enum { W_MASTER = -1, W_LISTEN = -2, W_STDIN = -3, W_SIGNAL = -4 };
+        pfd[nfd] = (struct pollfd){signal_pipe[0], POLLIN, 0};
+        who[nfd++] = W_SIGNAL;
         if (sv->master >= 0) {
             pfd[nfd] = (struct pollfd){sv->master, POLLIN, 0};
             who[nfd++] = W_MASTER;
@@ -807,7 +813,7 @@ static int run(server *sv)
             ts.tv_nsec = (long)(dt % 1000000000LL);
             tsp = &ts;
         }
-        int rc = ppoll(pfd, (nfds_t)nfd, tsp, &waitmask);
+        int rc = ppoll(pfd, (nfds_t)nfd, tsp, NULL);
         if (rc < 0 && errno != EINTR) {
             fprintf(stderr, "tcal-sim serve: ppoll: %s\n", strerror(errno));
             return 1;
@@ -816,7 +822,9 @@ static int run(server *sv)
         for (int i = 0; rc > 0 && i < nfd; i++) {
             if (!pfd[i].revents)
                 continue;
-            if (who[i] == W_MASTER) {
+            if (who[i] == W_SIGNAL) {
+                continue; /* stop_signal is set; the loop ends below */
+            } else if (who[i] == W_MASTER) {
                 if (sv->master >= 0)
                     master_read(sv, now);
             } else if (who[i] == W_LISTEN) {
@@ -847,6 +855,14 @@ static int run(server *sv)
 
 static void teardown(server *sv)
 {
+    signal(SIGTERM, SIG_DFL);
+    signal(SIGINT, SIG_DFL);
+    signal(SIGHUP, SIG_DFL);
+    for (int i = 0; i < 2; i++)
+        if (signal_pipe[i] >= 0) {
+            close(signal_pipe[i]);
+            signal_pipe[i] = -1;
+        }
     for (int i = 0; i < MAX_CLIENTS; i++)
         if (sv->clients[i].fd >= 0)
             close(sv->clients[i].fd);
