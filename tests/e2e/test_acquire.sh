@@ -18,18 +18,18 @@ PERSON="python3 $SRC/tests/e2e/acquire_person.py"
 
 LINK=$WORK/flock
 CTL=$WORK/ctl.sock
-"$SIM" serve "$SCENE" --protocol flock --rate 800 --link "$LINK" --control "$CTL" --seed 3 \
+"$SIM" serve "$SCENE" --protocol flock --rate 1500 --baud 230400 --link "$LINK" --control "$CTL" --seed 3 \
     >"$WORK/serve.out" 2>"$WORK/serve.err" &
 EXTRA_PIDS=$!
 for _ in $(seq 100); do [ -L "$LINK" ] && [ -S "$CTL" ] && break; sleep 0.05; done
 [ -S "$CTL" ] || fail "emulator did not start: $(cat "$WORK/serve.err")"
 SOCK=$WORK/t.sock
-start_daemon --device "flock:$LINK,sensors=1,fast" --unix "$SOCK" --udp none
+start_daemon --device "flock:$LINK,sensors=1,fast,baud=230400" --unix "$SOCK" --udp none
 wait_for_socket "$SOCK"
 wait_for_log "flock .*: streaming: streaming" 10
 
 # Stillness for the emulator's noise (about 0.03 in, 0.13 deg RMS per reading), short window.
-STILL="--samples 100 --window 0.1 --max-pos 0.08 --max-angle 0.6"
+STILL="--samples 100 --window 0.06 --max-pos 0.08 --max-angle 0.6"
 person() { $PERSON --control "$CTL" --tcal-sim "$SIM" --scene "$SCENE" "$@"; }
 jget() { python3 -c "import json,sys; d=json.loads(sys.argv[1]); print(eval(sys.argv[2]))" "$1" "$2"; }
 
