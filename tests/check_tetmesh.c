@@ -173,16 +173,15 @@ static int tet_contains(const tc_tetmesh *m, int t, tc_vec3 p, double tol, doubl
 
 static int brute_locate(const tc_tetmesh *m, tc_vec3 p, double tol, double out_w[4])
 {
-    int found = -1;
+    /* the documented rule: non-inverted before inverted, grid before shell, lowest index */
+    int found = -1, best = 4;
     double w[4];
     for (int t = 0; t < m->ntets; t++) {
         if (!tet_contains(m, t, p, tol, w))
             continue;
-        if (!(m->tflags[t] & TC_TET_INVERTED)) {
-            memcpy(out_w, w, sizeof w);
-            return t;
-        }
-        if (found < 0) {
+        int rank = 2 * !!(m->tflags[t] & TC_TET_INVERTED) + !!(m->tflags[t] & TC_TET_SHELL);
+        if (rank < best) {
+            best = rank;
             found = t;
             memcpy(out_w, w, sizeof w);
         }

@@ -565,18 +565,22 @@ int tc_tetmesh_locate(const tc_tetmesh *m, tc_vec3 p, double tol, double out_w[4
         vc[a] = f >= (double)(m->vdim[a] - 1) ? m->vdim[a] - 1 : (int)f;
     }
     const int vx = vc[0] + m->vdim[0] * (vc[1] + m->vdim[1] * vc[2]);
-    int found = -1;
+    /* Preference among containing tets: non-inverted over inverted, then grid over shell
+     * (a point on the grid's boundary face belongs to the grid), then the lowest index. */
+    int found = -1, best = 4;
     double w[4];
     const int i0 = m->voff[vx], i1 = m->voff[vx + 1];
     for (int i = i0; i < i1; i++) {
         int t = m->vtet[i];
         if (!tet_weights(m, t, p, tol, w))
             continue;
-        if (!(m->tflags[t] & TC_TET_INVERTED)) {
+        int rank = (m->tflags[t] & TC_TET_INVERTED ? 2 : 0) + (m->tflags[t] & TC_TET_SHELL ? 1 : 0);
+        if (rank == 0) {
             memcpy(out_w, w, sizeof w);
             return t;
         }
-        if (found < 0) {
+        if (rank < best) {
+            best = rank;
             found = t;
             memcpy(out_w, w, sizeof w);
         }

@@ -81,8 +81,8 @@ int tc_tetmesh_from_vertices(const int ext_dim[3], int shell, int parity, const 
                              const tc_vec3 *err, const tc_quat *qerr, tc_tetmesh *out_mesh);
 
 /* Tet containing p (barycentric weights >= -tol), or -1. Deterministic: among several
- * containing tets (folded mesh, or p on a shared face), the lowest-index non-inverted one,
- * else the lowest. Gives the same answer as a linear search over all tets for
+ * containing tets (folded mesh, or p on a shared face), non-inverted before inverted, grid
+ * before shell, then the lowest index. Gives the same answer as a linear search over all tets for
  * 0 <= tol <= TC_TET_PAD / 4 (the index pads tet boxes and face planes by TC_TET_PAD; see
  * voff). out_w gets the 4 weights. No allocation. */
 int tc_tetmesh_locate(const tc_tetmesh *mesh, tc_vec3 p, double tol, double out_w[4]);
