@@ -493,9 +493,10 @@ static void apply_command(server *sv, int fd, const char *line, int overflow, in
     case TCSIM_CTL_STATUS:
         snprintf(msg, sizeof msg,
                  "ok records=%" PRIu64 " lost=%" PRIu64 " corrupted=%" PRIu64 " bytes=%" PRIu64
-                 " bytes_lost=%" PRIu64 " stalled=%d unplugged=%d port=%.200s\n",
+                 " bytes_lost=%" PRIu64 " unmeasurable=%" PRIu64
+                 " stalled=%d unplugged=%d port=%.200s\n",
                  sv->records_written, sv->records_lost, sv->records_corrupted, sv->bytes_written,
-                 sv->bytes_lost, now < sv->stall_until, sv->unplugged,
+                 sv->bytes_lost, sv->sample_failures, now < sv->stall_until, sv->unplugged,
                  sv->unplugged ? "-" : sv->slave_path);
         reply(fd, msg);
         return;
@@ -533,7 +534,10 @@ static int sample_pose(void *ctx, int sensor, int64_t t_ns, tc_pose *out_truth,
     server *sv = ctx;
     tcsim_motion_pose(sv->motion, sensor, (double)(t_ns - sv->t0) * 1e-9, out_truth);
     if (tcp_scene_measure(sv->scene, out_truth, !sv->noiseless, out_reported) != TC_OK) {
-        sv->sample_failures++;
+        if (sv->sample_failures++ == 0)
+            fprintf(stderr, "tcal-sim serve: sensor %d at (%g, %g, %g): the scene cannot measure "
+                            "this pose; its records are skipped (counted in 'status')\n",
+                    sensor, out_truth->p.x, out_truth->p.y, out_truth->p.z);
         return -1;
     }
     return 0;
