@@ -83,3 +83,79 @@ endforeach()
 
 enable_testing()
 add_subdirectory(tests)
+
+# ---- Installation: cmake --install BUILD --prefix P ----------------------------------------
+# Installs the tools and trackcald, man pages, configuration/unit/scene files, and a
+# self-contained client library for third-party programs: libtrackcal-client (.so and .a)
+# built from src/client + src/proto (so the tcw codec is inside), its public headers, a
+# pkg-config file (trackcal-client.pc) and a CMake package (find_package(trackcal) ->
+# trackcal::client, trackcal::client_static). Templates are in cmake/.
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+
+file(GLOB _tcpkg_srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/src/client/*.c
+     ${PROJECT_SOURCE_DIR}/src/proto/*.c)
+add_library(trackcal_pkg_objs OBJECT ${_tcpkg_srcs})
+add_library(trackcal_pkg_shared SHARED $<TARGET_OBJECTS:trackcal_pkg_objs>)
+add_library(trackcal_pkg_static STATIC $<TARGET_OBJECTS:trackcal_pkg_objs>)
+foreach(_t trackcal_pkg_shared trackcal_pkg_static)
+  # Own output directory: the in-tree static layer library is also called libtrackcal-client.a.
+  set_target_properties(${_t} PROPERTIES OUTPUT_NAME trackcal-client
+    ARCHIVE_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/lib/pkg
+    LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/lib/pkg)
+  target_include_directories(${_t} INTERFACE
+    $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+  target_link_libraries(${_t} PRIVATE ${MATH_LIB})
+endforeach()
+set_target_properties(trackcal_pkg_shared PROPERTIES EXPORT_NAME client
+  VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR}
+  LINK_DEPENDS ${PROJECT_SOURCE_DIR}/cmake/trackcal-client.map)
+target_link_options(trackcal_pkg_shared PRIVATE
+  -Wl,--version-script=${PROJECT_SOURCE_DIR}/cmake/trackcal-client.map -Wl,--no-undefined)
+set_target_properties(trackcal_pkg_static PROPERTIES EXPORT_NAME client_static)
+# Exported static targets name libm by its plain name, not this machine's path.
+set_property(TARGET trackcal_pkg_static PROPERTY INTERFACE_LINK_LIBRARIES $<LINK_ONLY:m>)
+
+install(TARGETS trackcal_pkg_shared trackcal_pkg_static EXPORT trackcalTargets
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+install(FILES ${PROJECT_SOURCE_DIR}/include/trackcal/client.h
+  ${PROJECT_SOURCE_DIR}/include/trackcal/proto.h ${PROJECT_SOURCE_DIR}/include/trackcal/calib.h
+  DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/trackcal)
+
+set(_tcpkg_cmakedir ${CMAKE_INSTALL_LIBDIR}/cmake/trackcal)
+install(EXPORT trackcalTargets NAMESPACE trackcal:: DESTINATION ${_tcpkg_cmakedir})
+configure_package_config_file(${PROJECT_SOURCE_DIR}/cmake/trackcalConfig.cmake.in
+  ${PROJECT_BINARY_DIR}/pkg/trackcalConfig.cmake INSTALL_DESTINATION ${_tcpkg_cmakedir})
+write_basic_package_version_file(${PROJECT_BINARY_DIR}/pkg/trackcalConfigVersion.cmake
+  COMPATIBILITY SameMajorVersion)
+install(FILES ${PROJECT_BINARY_DIR}/pkg/trackcalConfig.cmake
+  ${PROJECT_BINARY_DIR}/pkg/trackcalConfigVersion.cmake DESTINATION ${_tcpkg_cmakedir})
+
+# pkg-config: prefix relative to the .pc file (${pcfiledir}), so --prefix/DESTDIR just work.
+file(RELATIVE_PATH TRACKCAL_PC_TO_PREFIX /p/${CMAKE_INSTALL_LIBDIR}/pkgconfig /p)
+string(REGEX REPLACE "/$" "" TRACKCAL_PC_TO_PREFIX "${TRACKCAL_PC_TO_PREFIX}")
+configure_file(${PROJECT_SOURCE_DIR}/cmake/trackcal-client.pc.in
+  ${PROJECT_BINARY_DIR}/pkg/trackcal-client.pc @ONLY)
+install(FILES ${PROJECT_BINARY_DIR}/pkg/trackcal-client.pc
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
+
+# Programs: every tool, and the daemon in sbin (trackcald.service runs /usr/sbin/trackcald).
+foreach(src ${tool_srcs})
+  get_filename_component(name ${src} NAME_WE)
+  install(TARGETS ${name} RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endforeach()
+if(TARGET trackcald)
+  install(TARGETS trackcald RUNTIME DESTINATION ${CMAKE_INSTALL_SBINDIR})
+endif()
+foreach(_sec 1 5 8)
+  file(GLOB _pages ${PROJECT_SOURCE_DIR}/man/*.${_sec})
+  if(_pages)
+    install(FILES ${_pages} DESTINATION ${CMAKE_INSTALL_MANDIR}/man${_sec})
+  endif()
+endforeach()
+install(FILES ${PROJECT_SOURCE_DIR}/etc/trackcald.conf DESTINATION ${CMAKE_INSTALL_SYSCONFDIR})
+install(FILES ${PROJECT_SOURCE_DIR}/etc/trackcald.service DESTINATION lib/systemd/system)
+install(DIRECTORY ${PROJECT_SOURCE_DIR}/etc/scenes/ DESTINATION ${CMAKE_INSTALL_DATADIR}/trackcal/scenes)
+install(FILES ${PROJECT_SOURCE_DIR}/proto/PROTOCOL.md ${PROJECT_SOURCE_DIR}/proto/trackcal.lua
+  DESTINATION ${CMAKE_INSTALL_DATADIR}/trackcal/protocol)

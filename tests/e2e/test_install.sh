@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# cmake --install into a temporary prefix, then build examples/print_poses against the
+# INSTALLED files only — with pkg-config (examples/Makefile, shared and static) and with
+# find_package(trackcal) (examples/CMakeLists.txt, trackcal::client and ::client_static) — and
+# run every build against the installed trackcald: each must print the poses it was asked for.
+. "$(dirname "$0")/daemon_lib.sh"
+BUILD=$(cd "$BIN/.." && pwd)
+P=$WORK/prefix
+
+cmake --install "$BUILD" --prefix "$P" >"$WORK/install.log" 2>&1 || { cat "$WORK/install.log" >&2; fail "cmake --install"; }
+# Nothing may land outside the prefix (an absolute DESTINATION would ignore --prefix).
+outside=$(grep -v "^$P/" "$BUILD/install_manifest.txt" || true)
+[ -z "$outside" ] || fail "installed outside the prefix: $outside"
+
+for f in include/trackcal/client.h include/trackcal/proto.h include/trackcal/calib.h \
+         lib/libtrackcal-client.a lib/libtrackcal-client.so lib/pkgconfig/trackcal-client.pc \
+         lib/cmake/trackcal/trackcalConfig.cmake lib/cmake/trackcal/trackcalConfigVersion.cmake \
+         sbin/trackcald bin/tcal-listen bin/tcal-build bin/tcal-sim \
+         share/man/man1/tcal-listen.1 share/man/man5/trackcald.conf.5 share/man/man8/trackcald.8 \
+         etc/trackcald.conf lib/systemd/system/trackcald.service share/trackcal/protocol/trackcal.lua; do
+    [ -e "$P/$f" ] || fail "not installed: $f"
+done
+# Self-contained client library: the codec is inside, and the .so exports only tcc_*/tcw_*.
+nm --defined-only "$P/lib/libtrackcal-client.a" | grep -q " T tcw_decode$" || fail "static lib lacks the codec"
+exported=$(nm -D --defined-only "$P/lib/libtrackcal-client.so" | awk '$2 == "T" {print $3}')
+echo "$exported" | grep -q "^tcc_open_unix" || fail "shared lib does not export tcc_open_unix"
+echo "$exported" | grep -q "^tcw_decode" || fail "shared lib does not export tcw_decode"
+stray=$(echo "$exported" | grep -v "^tc[cw]_" || true)
+[ -z "$stray" ] || fail "shared lib exports non-API symbols: $stray"
+# The headers compile on their own (C and C++-compatible guards are the header's business).
+printf '#include <trackcal/client.h>\nint main(void) { return tcc_state(0) == 0; }\n' >"$WORK/hdr.c"
+cc -std=c11 -Wall -Wextra -Werror -I"$P/include" -c "$WORK/hdr.c" -o "$WORK/hdr.o" || fail "installed headers do not compile"
+
+# Copies of the example, so nothing can pick up the source tree's include/ or build/.
+mkdir -p "$WORK/mk" "$WORK/mk-static" "$WORK/cm"
+for d in mk mk-static cm; do cp "$SRC/examples/print_poses.c" "$SRC/examples/Makefile" "$SRC/examples/CMakeLists.txt" "$WORK/$d/"; done
+export PKG_CONFIG_PATH=$P/lib/pkgconfig
+case "$(pkg-config --cflags trackcal-client)" in *"$P"*) ;; *) fail "pkg-config does not point into the prefix" ;; esac
+make -s -C "$WORK/mk" >"$WORK/mk.log" 2>&1 || { cat "$WORK/mk.log" >&2; fail "make (shared)"; }
+make -s -C "$WORK/mk-static" STATIC=1 >"$WORK/mks.log" 2>&1 || { cat "$WORK/mks.log" >&2; fail "make STATIC=1"; }
+! ldd "$WORK/mk-static/print_poses" | grep -q trackcal || fail "STATIC=1 build still needs the shared library"
+ldd "$WORK/mk/print_poses" | grep -q "$P/lib.*libtrackcal-client.so" || fail "shared build does not use the installed library"
+unset PKG_CONFIG_PATH
+GEN=(); command -v ninja >/dev/null && GEN=(-G Ninja)
+for v in OFF ON; do
+    cmake -S "$WORK/cm" -B "$WORK/cm/build-$v" "${GEN[@]}" -DCMAKE_PREFIX_PATH="$P" -DPRINT_POSES_STATIC=$v \
+        >"$WORK/cm-$v.log" 2>&1 && cmake --build "$WORK/cm/build-$v" >>"$WORK/cm-$v.log" 2>&1 ||
+        { cat "$WORK/cm-$v.log" >&2; fail "find_package(trackcal) build, static=$v"; }
+done
+grep -q "$P/lib/cmake/trackcal" "$WORK/cm/build-OFF/CMakeCache.txt" || fail "CMake found trackcal elsewhere than the prefix"
+
+# Run them against the installed daemon.
+PORT=$($PY free-port)
+SOCK=$WORK/s.sock
+: >"$WORK/empty.conf"
+"$P/sbin/trackcald" --config "$WORK/empty.conf" --device sim:clean,sensors=2,rate=100 --unix "$SOCK" \
+    --udp "127.0.0.1:$PORT" 2>>"$WORK/daemon.log" &
+DAEMON_PID=$!
+wait_for_socket "$SOCK"
+wait_for_log "listening on udp 127.0.0.1:$PORT"
+
+check_output() { # FILE N: N pose lines of sensors 1 and 2, with finite numbers
+    local n
+    n=$(grep -cE '^Tracker sensor [12] frame [0-9]+: pos \( *-?[0-9]+\.[0-9]{4}, *-?[0-9]+\.[0-9]{4}, *-?[0-9]+\.[0-9]{4}\) in, quat \( *-?[01]\.[0-9]{4}, ' "$1" || true)
+    [ "$n" -eq "$2" ] || { cat "$1" >&2; fail "$1: $n pose lines, wanted $2"; }
+    [ "$(grep -oE '^Tracker sensor [12]' "$1" | sort -u | wc -l)" -eq 2 ] || fail "$1: not both sensors"
+}
+for exe in "$WORK/mk/print_poses" "$WORK/mk-static/print_poses" "$WORK/cm/build-OFF/print_poses" "$WORK/cm/build-ON/print_poses"; do
+    name=$(basename "$(dirname "$exe")")
+    "$exe" --unix "$SOCK" -n 20 --timeout 5 >"$WORK/$name.unix.out" || fail "$exe --unix failed"
+    check_output "$WORK/$name.unix.out" 20
+    "$exe" --udp "127.0.0.1:$PORT" -n 20 --raw --timeout 5 >"$WORK/$name.udp.out" || fail "$exe --udp failed"
+    check_output "$WORK/$name.udp.out" 20
+    [ "$(grep -c '^    raw: pos' "$WORK/$name.udp.out")" -eq 20 ] || fail "$name: raw poses missing over UDP"
+done
+echo "4 builds x 2 transports printed their poses"
+# Bad use: usage error 2; nobody listening: error 1, promptly.
+rc=0; "$WORK/mk/print_poses" >/dev/null 2>&1 || rc=$?
+[ "$rc" -eq 2 ] || fail "no arguments: exit $rc, wanted 2"
+rc=0; "$WORK/mk/print_poses" --unix "$WORK/nothing.sock" -n 1 >/dev/null 2>&1 || rc=$?
+[ "$rc" -eq 1 ] || fail "missing socket: exit $rc, wanted 1"
+"$P/bin/tcal-listen" --unix "$SOCK" --count 5 --timeout 5 >/dev/null || fail "installed tcal-listen"
+stop_daemon
+echo "PASS"
