@@ -71,6 +71,28 @@ enum tc_pos_interp {
 /* Level-3 orientation correction at the found (u,v,w). */
 enum tc_ori_interp { TC_ORI_TRICUBIC = 0, TC_ORI_TRILINEAR = 1 };
 
+/* Correction models after level 1. Every model corrects the level-1 transformed pose; the
+ * paper's levels are TC_MODEL_LEVELS. The others are applied where level 2's mesh says the
+ * sample is inside the grid; in the shell they give level 2's fading correction (flag
+ * TC_FLAG_FALLBACK), beyond it level 1 only. TC_MODEL_BAKED carries its own mesh and shell. */
+enum tc_model {
+    TC_MODEL_DEFAULT = 0,  /* tc_apply_options only: the calibration's selected model */
+    TC_MODEL_LEVELS = 1,   /* levels 2 and 3 of the paper (level chosen by .level) */
+    TC_MODEL_RBF_MQ = 2,   /* Hardy multiquadric RBF + linear term, exact at the grid points */
+    TC_MODEL_RBF_TPS = 3,  /* polyharmonic r^3 RBF + linear term, exact at the grid points */
+    TC_MODEL_POLY = 4,     /* least-squares polynomial in tracked coordinates (baseline) */
+    TC_MODEL_LUT = 5,      /* regular tracked-space lattice, trilinear lookup (baseline) */
+    TC_MODEL_CURVGRID = 6, /* trilinear curvilinear grid, Newton point location (baseline) */
+    TC_MODEL_BAKED = 7     /* level 3 sampled onto a finer tetrahedral mesh */
+};
+#define TC_MODEL_COUNT 8
+#define TC_MODEL_BIT(m) (1u << (m))
+#define TC_MODELS_ALL 0xFEu /* every model but TC_MODEL_DEFAULT */
+/* "levels", "rbf-mq", "rbf-tps", "poly", "lut", "curvgrid", "baked"; NULL if out of range
+ * ("default" for 0). tc_model_parse returns the model or -1. */
+const char *tc_model_name(int model);
+int tc_model_parse(const char *name);
+
 /* Grid measurements: dim[0] x dim[1] x dim[2] points, index i + l*(j + m*k). */
 typedef struct {
     int dim[3];
@@ -90,7 +112,15 @@ typedef struct {
     int max_steps;          /* default level-3 step cap (0 = the solver's default) */
     int pos_interp;         /* enum tc_pos_interp */
     int ori_interp;         /* enum tc_ori_interp */
+    /* Extra models (0 everywhere = the paper's levels only, as before). */
+    unsigned models;        /* TC_MODEL_BIT() mask; TC_MODEL_LEVELS is always built */
+    int poly_degree;        /* 2..4, 0 = 3 */
+    int bake;               /* baked lattice refinement 1..16, 0 = TC_BAKE_DEFAULT */
+    double rbf_shape;       /* multiquadric c in cells, 0 = choose by plane hold-out */
+    int lut_refine;         /* LUT lattice points per grid cell edge 1..8, 0 = 2 */
 } tc_build_options;
+
+#define TC_BAKE_DEFAULT 3
 
 void tc_build_options_default(tc_build_options *out_opt);
 
@@ -117,6 +147,10 @@ typedef struct {
     int level;      /* 0 (pass through) .. 3 */
     int solver;     /* enum tc_solver */
     int max_steps;  /* step cap of the level-3 inverse, > 0 */
+    int model;      /* enum tc_model; 0 (zeroed struct) = the calibration's selected model.
+                       For a model other than TC_MODEL_LEVELS, level 0 and 1 mean what they
+                       always do and level 2 or 3 apply the model (result level 3; 2 with
+                       TC_FLAG_FALLBACK in the shell). */
 } tc_apply_options;
 
 void tc_apply_options_default(const tc_calib *calib, tc_apply_options *out_opt);
@@ -141,6 +175,35 @@ int tc_calib_has_orientation(const tc_calib *calib);
 const tc_build_options *tc_calib_options(const tc_calib *calib);
 /* The level-1 transform: p1 = R p + t, q1 = qR q. */
 void tc_calib_rigid(const tc_calib *calib, double out_R[9], tc_vec3 *out_t, tc_quat *out_qR);
+
+/* Models built into a calibration (TC_MODEL_BIT mask, TC_MODEL_LEVELS always set). */
+unsigned tc_calib_models(const tc_calib *calib);
+/* The model tc_calib_apply uses for TC_MODEL_DEFAULT (TC_MODEL_LEVELS unless selected). */
+int tc_calib_default_model(const tc_calib *calib);
+/* Store the default model and a one-line reason (kept in the blob, shown by --info).
+ * TC_ERR_ARG if the model is not built. */
+int tc_calib_select_model(tc_calib *calib, int model, const char *reason);
+const char *tc_calib_select_reason(const tc_calib *calib); /* "" if never selected */
+
+/* Parameters the build chose, for reports. */
+typedef struct {
+    double rbf_shape;        /* multiquadric c, cells */
+    double rbf_score;        /* its plane hold-out RMS error vector residual */
+    int rbf_centres;         /* kernel evaluations per sample */
+    int poly_degree, poly_terms;
+    int lut_dim[3];
+    int bake, bake_dim[3], bake_tets;
+} tc_model_info;
+void tc_calib_model_info(const tc_calib *calib, tc_model_info *out_info);
+
+/* Grid data after level 1 (index i + l*(j + m*k), tc_calib_dims points): correct positions,
+ * level-1 transformed tracked positions, error vectors. */
+void tc_calib_grid_data(const tc_calib *calib, const tc_vec3 **out_correct, const tc_vec3 **out_tracked,
+                        const tc_vec3 **out_err);
+/* Level 2's first mesh: extended vertex lattice dims and vertices (shell included). */
+void tc_calib_mesh_vertices(const tc_calib *calib, int out_dim[3], const tc_vec3 **out_vert);
+/* Level 3's forward spline s(u,v,w) in tracked space. */
+tc_vec3 tc_calib_spline_point(const tc_calib *calib, const double uvw[3]);
 
 /* Provenance stored in a blob. */
 typedef struct {

@@ -11,6 +11,7 @@
  * Every field is validated on load: sizes, ranges, finiteness, index bounds, checksum. */
 #include "core/calib_internal.h"
 
+#include "core/bake.h"
 #include "core/tcmath.h"
 
 #include <stdarg.h>
@@ -20,7 +21,7 @@
 
 #define BLOB_MAGIC "TCALBLOB"
 #define BLOB_MAJOR 1
-#define BLOB_MINOR 0
+#define BLOB_MINOR 1 /* 1: extra models (MOPT, RBFW, POLY, LUTB, CGRD, BAKE) and MSEL */
 #define BLOB_HEADER 24
 #define MAX_VOXELS (1 << 24)
 
@@ -34,6 +35,13 @@ enum {
     TAG_SPLN = TAG('S', 'P', 'L', 'N'),
     TAG_AFFN = TAG('A', 'F', 'F', 'N'),
     TAG_REPT = TAG('R', 'E', 'P', 'T'),
+    TAG_MOPT = TAG('M', 'O', 'P', 'T'), /* model build options */
+    TAG_RBFW = TAG('R', 'B', 'F', 'W'), /* RBF weights, variant = kernel */
+    TAG_POLY = TAG('P', 'O', 'L', 'Y'),
+    TAG_LUTB = TAG('L', 'U', 'T', 'B'),
+    TAG_CGRD = TAG('C', 'G', 'R', 'D'), /* curvilinear grid: the GRID data is the model */
+    TAG_BAKE = TAG('B', 'A', 'K', 'E'),
+    TAG_MSEL = TAG('M', 'S', 'E', 'L'), /* the selected default model */
 };
 
 /* ---- CRC-32 (reflected polynomial 0xEDB88320), table computed on the stack per call. */
@@ -186,6 +194,69 @@ static void w_mesh(wbuf *w, const tc_tetmesh *m, uint32_t which)
     w_end_section(w, at);
 }
 
+static void w_models(wbuf *w, const tc_calib *c)
+{
+    size_t at = w_section(w, TAG_MOPT, 0);
+    w_u32(w, c->opt.models);
+    w_i32(w, c->opt.poly_degree);
+    w_i32(w, c->opt.bake);
+    w_f64(w, c->opt.rbf_shape);
+    w_i32(w, c->opt.lut_refine);
+    w_end_section(w, at);
+    for (int k = 0; k < 2; k++) {
+        int model = k == TC_RBF_MQ ? TC_MODEL_RBF_MQ : TC_MODEL_RBF_TPS;
+        if (!(c->models & TC_MODEL_BIT(model)))
+            continue;
+        const tc_rbf *r = &c->rbf[k];
+        at = w_section(w, TAG_RBFW, (uint32_t)k);
+        w_i32(w, r->n);
+        w_f64(w, r->shape);
+        w_f64(w, r->h);
+        w_f64(w, r->score);
+        w_f64s(w, r->w, (size_t)(r->n + 4) * TC_RBF_NCOMP);
+        w_end_section(w, at);
+    }
+    if (c->models & TC_MODEL_BIT(TC_MODEL_POLY)) {
+        at = w_section(w, TAG_POLY, 0);
+        w_i32(w, c->poly.degree);
+        w_i32(w, c->poly.nterms);
+        w_f64s(w, c->poly.coef, (size_t)c->poly.nterms * TC_POLY_NCOMP);
+        w_end_section(w, at);
+    }
+    if (c->models & TC_MODEL_BIT(TC_MODEL_LUT)) {
+        const tc_lut *l = &c->lut;
+        at = w_section(w, TAG_LUTB, 0);
+        for (int a = 0; a < 3; a++)
+            w_i32(w, l->dim[a]);
+        w_f64s(w, l->lo, 3);
+        w_f64s(w, l->step, 3);
+        w_f64s(w, l->val, (size_t)l->dim[0] * l->dim[1] * l->dim[2] * TC_LUT_NCOMP);
+        w_end_section(w, at);
+    }
+    if (c->models & TC_MODEL_BIT(TC_MODEL_CURVGRID)) {
+        at = w_section(w, TAG_CGRD, 0);
+        w_end_section(w, at);
+    }
+    if (c->models & TC_MODEL_BIT(TC_MODEL_BAKED)) {
+        const tc_tetmesh *m = &c->baked;
+        at = w_section(w, TAG_BAKE, 0);
+        w_i32(w, c->bake_n);
+        w_i32(w, m->shell);
+        for (int a = 0; a < 3; a++)
+            w_i32(w, m->dim[a]);
+        w_f64s(w, (const double *)m->vert, 3 * (size_t)m->nverts);
+        w_f64s(w, (const double *)m->err, 3 * (size_t)m->nverts);
+        w_f64s(w, (const double *)m->qerr, 4 * (size_t)m->nverts);
+        w_end_section(w, at);
+    }
+    if (c->default_model != TC_MODEL_LEVELS) {
+        at = w_section(w, TAG_MSEL, 0);
+        w_i32(w, c->default_model);
+        w_str(w, c->select_reason, sizeof c->select_reason);
+        w_end_section(w, at);
+    }
+}
+
 int tc_calib_save(const tc_calib *c, const tc_provenance *prov, uint8_t **out_buf, size_t *out_len)
 {
     if (!c || !out_buf || !out_len)
@@ -259,6 +330,8 @@ int tc_calib_save(const tc_calib *c, const tc_provenance *prov, uint8_t **out_bu
         for (int a = 0; a < 3; a++)
             w_i32(&w, c->report.folded_cells[f][a]);
     w_end_section(&w, at);
+
+    w_models(&w, c);
 
     if (w.oom) {
         free(w.buf);
@@ -549,6 +622,86 @@ static int read_mesh(rbuf *r, tc_calib *c, tc_tetmesh *m)
     return verify_mesh(r, m);
 }
 
+static int read_rbf(rbuf *r, tc_calib *c, int kernel)
+{
+    int n = r_int_in(r, c->npts, c->npts, "rbf centres");
+    double shape = r_f64(r), h = r_f64(r), score = r_f64(r);
+    if (r->failed)
+        return -1;
+    if (!(h > 0 && isfinite(h)) || !isfinite(shape) || !isfinite(score) ||
+        (kernel == TC_RBF_MQ ? !(shape > 0 && shape <= 1000) : shape != 0))
+        return r_fail(r, "rbf scale %g or shape %g out of range", h, shape);
+    double *w = r_f64s(r, (size_t)(n + 4) * TC_RBF_NCOMP, "rbf weights");
+    if (!w)
+        return -1;
+    if (tc_rbf_adopt(kernel, n, c->tracked, shape, h, w, &c->rbf[kernel]) != TC_OK) {
+        free(w);
+        return r_fail(r, "rbf parameters rejected");
+    }
+    c->rbf[kernel].score = score;
+    return 0;
+}
+
+static int read_poly(rbuf *r, tc_calib *c)
+{
+    int degree = r_int_in(r, 1, TC_POLY_MAXDEG, "polynomial degree");
+    int nterms = r_int_in(r, 1, TC_POLY_MAXTERMS, "polynomial terms");
+    if (r->failed)
+        return -1;
+    /* Monomials and normalization are derived from the grid, never read. */
+    if (tc_polyfit_setup(c->dim, c->tracked, degree, &c->poly) != TC_OK || c->poly.nterms != nterms)
+        return r_fail(r, "polynomial of degree %d with %d terms does not fit this grid", degree, nterms);
+    r_f64_into(r, c->poly.coef, (size_t)nterms * TC_POLY_NCOMP, "polynomial coefficients");
+    return r->failed ? -1 : 0;
+}
+
+static int read_lut(rbuf *r, tc_calib *c)
+{
+    int dim[3];
+    double lo[3], step[3];
+    if (read_dims(r, dim, 2, "lut dims"))
+        return -1;
+    r_f64_into(r, lo, 3, "lut origin");
+    r_f64_into(r, step, 3, "lut step");
+    if (r->failed)
+        return -1;
+    if (tc_lut_init(dim, lo, step, &c->lut) != TC_OK)
+        return r_fail(r, "lut %dx%dx%d with steps (%g, %g, %g) rejected", dim[0], dim[1], dim[2], step[0],
+                      step[1], step[2]);
+    r_f64_into(r, c->lut.val, (size_t)dim[0] * dim[1] * dim[2] * TC_LUT_NCOMP, "lut values");
+    return r->failed ? -1 : 0;
+}
+
+static int read_bake(rbuf *r, tc_calib *c)
+{
+    int n = r_int_in(r, 1, TC_BAKE_MAX, "bake factor");
+    int shell = r_int_in(r, 0, 1, "bake shell");
+    int dim[3];
+    if (r->failed || read_dims(r, dim, 2, "bake dims"))
+        return -1;
+    int fine[3];
+    tc_bake_dims(c->dim, n, fine);
+    for (int a = 0; a < 3; a++)
+        if (dim[a] != fine[a] + 2 * shell)
+            return r_fail(r, "bake dims %dx%dx%d do not match grid x %d + shell", dim[0], dim[1], dim[2], n);
+    size_t nv = (size_t)dim[0] * dim[1] * dim[2];
+    tc_vec3 *vert = (tc_vec3 *)r_f64s(r, 3 * nv, "bake vertices");
+    tc_vec3 *err = (tc_vec3 *)r_f64s(r, 3 * nv, "bake error vectors");
+    tc_quat *qerr = (tc_quat *)r_f64s(r, 4 * nv, "bake error quaternions");
+    int rc = -1;
+    if (!r->failed && quats_unit(r, (const double *)qerr, nv, "bake error quaternion") == 0) {
+        if (tc_tetmesh_from_vertices(dim, shell, 0, vert, err, qerr, &c->baked) != TC_OK)
+            r_fail(r, "bake vertices do not form a usable mesh");
+        else
+            rc = 0;
+    }
+    free(vert);
+    free(err);
+    free(qerr);
+    c->bake_n = n;
+    return rc;
+}
+
 int tc_calib_load(const uint8_t *buf, size_t len, tc_calib **out, tc_provenance *out_prov, char *err,
                   size_t errlen)
 {
@@ -595,6 +748,7 @@ int tc_calib_load(const uint8_t *buf, size_t len, tc_calib **out, tc_provenance 
     if (!c)
         return TC_ERR_NOMEM;
     c->id = got;
+    c->models = TC_MODEL_BIT(TC_MODEL_LEVELS);
     int have_opts = 0, have_grid = 0, have_rigid = 0, have_affine = 0, have_spline[3] = {0, 0, 0};
     int have_mesh[2] = {0, 0};
     tc_provenance prov;
@@ -713,6 +867,44 @@ int tc_calib_load(const uint8_t *buf, size_t len, tc_calib **out, tc_provenance 
                 for (int a = 0; a < 3; a++)
                     c->report.folded_cells[f][a] = r_int_in(&s, 0, 1002, "report folded cell");
             break;
+        case TAG_MOPT:
+            c->opt.models = r_u32(&s);
+            if (!s.failed && (c->opt.models & ~TC_MODELS_ALL))
+                r_fail(&s, "model mask 0x%x has unknown models", c->opt.models);
+            c->opt.poly_degree = r_int_in(&s, 0, 4, "polynomial degree option");
+            c->opt.bake = r_int_in(&s, 0, TC_BAKE_MAX, "bake option");
+            c->opt.rbf_shape = r_f64(&s);
+            if (!s.failed && !(c->opt.rbf_shape >= 0 && c->opt.rbf_shape <= 100))
+                r_fail(&s, "rbf shape option %g outside [0, 100]", c->opt.rbf_shape);
+            c->opt.lut_refine = r_int_in(&s, 0, 8, "lut refinement option");
+            break;
+        case TAG_RBFW:
+        case TAG_POLY:
+        case TAG_LUTB:
+        case TAG_CGRD:
+        case TAG_BAKE: {
+            int model = tag == TAG_RBFW ? (variant == TC_RBF_MQ ? TC_MODEL_RBF_MQ : TC_MODEL_RBF_TPS)
+                        : tag == TAG_POLY ? TC_MODEL_POLY : tag == TAG_LUTB ? TC_MODEL_LUT
+                        : tag == TAG_CGRD ? TC_MODEL_CURVGRID : TC_MODEL_BAKED;
+            if (!have_grid || (tag == TAG_RBFW && variant > 1) || (c->models & TC_MODEL_BIT(model))) {
+                r_fail(&s, "model section out of order or duplicated");
+                break;
+            }
+            int ok = tag == TAG_RBFW ? read_rbf(&s, c, (int)variant)
+                     : tag == TAG_POLY ? read_poly(&s, c) : tag == TAG_LUTB ? read_lut(&s, c)
+                     : tag == TAG_CGRD ? 0 : read_bake(&s, c);
+            if (ok == 0)
+                c->models |= TC_MODEL_BIT(model);
+            break;
+        }
+        case TAG_MSEL:
+            c->default_model = r_int_in(&s, 1, TC_MODEL_COUNT - 1, "selected model");
+            if (!r_need(&s, sizeof c->select_reason)) {
+                memcpy(c->select_reason, s.p + s.pos, sizeof c->select_reason);
+                s.pos += sizeof c->select_reason;
+                c->select_reason[sizeof c->select_reason - 1] = 0;
+            }
+            break;
         default:
             s.pos = end; /* unknown section of a later minor version */
             break;
@@ -740,6 +932,10 @@ int tc_calib_load(const uint8_t *buf, size_t len, tc_calib **out, tc_provenance 
             r_fail(&r, "%d mesh section(s) for tetrahedrization option %d", c->nmesh, c->opt.tets);
         else if (c->mesh[0].shell != c->opt.shell)
             r_fail(&r, "mesh shell flag disagrees with the options");
+        else if (c->default_model == 0)
+            c->default_model = TC_MODEL_LEVELS;
+        if (!r.failed && !(c->models & TC_MODEL_BIT(c->default_model)))
+            r_fail(&r, "selected model %d is not in the file", c->default_model);
     }
     if (r.failed) {
         tc_calib_destroy(c);

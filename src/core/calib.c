@@ -1,9 +1,12 @@
 /* calib — the three levels chained: build from grid data, apply per sample. */
 #include "core/calib_internal.h"
 
+#include "core/bake.h"
+#include "core/curvgrid.h"
 #include "core/inverse.h"
 #include "core/tcmath.h"
 
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -53,7 +56,23 @@ static int options_valid(const tc_build_options *o)
            (o->spline_end == TC_END_NOT_A_KNOT || o->spline_end == TC_END_NATURAL) &&
            (o->solver == TC_SOLVER_NEWTON || o->solver == TC_SOLVER_SIMPLEX) && o->max_steps >= 0 &&
            o->max_steps <= 100000 && o->pos_interp >= TC_POS_SPLINE && o->pos_interp <= TC_POS_TRILINEAR_ERR &&
-           (o->ori_interp == TC_ORI_TRICUBIC || o->ori_interp == TC_ORI_TRILINEAR);
+           (o->ori_interp == TC_ORI_TRICUBIC || o->ori_interp == TC_ORI_TRILINEAR) &&
+           (o->models & ~TC_MODELS_ALL) == 0 && (o->poly_degree == 0 || (o->poly_degree >= 2 && o->poly_degree <= 4)) &&
+           o->bake >= 0 && o->bake <= TC_BAKE_MAX && o->rbf_shape >= 0 && o->rbf_shape <= 100 &&
+           o->lut_refine >= 0 && o->lut_refine <= 8;
+}
+
+static const char *const model_names[TC_MODEL_COUNT] = {"default", "levels", "rbf-mq", "rbf-tps",
+                                                        "poly",    "lut",    "curvgrid", "baked"};
+
+const char *tc_model_name(int m) { return m >= 0 && m < TC_MODEL_COUNT ? model_names[m] : NULL; }
+
+int tc_model_parse(const char *name)
+{
+    for (int m = 1; m < TC_MODEL_COUNT && name; m++)
+        if (strcmp(name, model_names[m]) == 0)
+            return m;
+    return -1;
 }
 
 void tc_calib_destroy(tc_calib *c)
@@ -69,6 +88,10 @@ void tc_calib_destroy(tc_calib *c)
     tc_tricubic_fini(&c->fwd);
     tc_tricubic_fini(&c->cpos);
     tc_tricubic_fini(&c->cq);
+    tc_rbf_fini(&c->rbf[0]);
+    tc_rbf_fini(&c->rbf[1]);
+    tc_lut_fini(&c->lut);
+    tc_tetmesh_fini(&c->baked);
     free(c);
 }
 
@@ -143,6 +166,8 @@ int tc_calib_finish(tc_calib *c)
     c->cell = cnt > 0 && sum > 0 ? sum / cnt : 1.0;
     return TC_OK;
 }
+
+static int build_models(tc_calib *c);
 
 static int build_splines(tc_calib *c)
 {
@@ -296,6 +321,11 @@ int tc_calib_build(const tc_grid *g, const tc_build_options *opt, tc_calib **out
     int nf = tc_tricubic_folded_cells(&c->fwd, cells, TC_REPORT_MAX_FOLDS);
     add_folds(&rep, cells, nf < TC_REPORT_MAX_FOLDS ? nf : TC_REPORT_MAX_FOLDS);
     free(cells);
+    c->models = TC_MODEL_BIT(TC_MODEL_LEVELS);
+    c->default_model = TC_MODEL_LEVELS;
+    rc = build_models(c);
+    if (rc != TC_OK)
+        goto fail;
     c->report = rep;
     if (out_report)
         *out_report = rep;
@@ -310,6 +340,7 @@ void tc_apply_options_default(const tc_calib *c, tc_apply_options *o)
 {
     o->level = 3;
     o->solver = c ? c->opt.solver : TC_SOLVER_NEWTON;
+    o->model = TC_MODEL_DEFAULT;
     o->max_steps = c && c->opt.max_steps > 0 ? c->opt.max_steps
                    : o->solver == TC_SOLVER_SIMPLEX ? TC_SIMPLEX_DEFAULT_STEPS
                                                     : TC_NEWTON_DEFAULT_STEPS;
@@ -349,35 +380,9 @@ static tc_quat quat_from_vals(const double *v)
     return tc_q_normalize(tc_q(v[0], v[1], v[2], v[3]));
 }
 
-int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose *in, tc_result *res)
+/* Levels 2 and 3 on the level-1 transformed pose (res holds level 1 already). */
+static void apply_levels(const tc_calib *c, const tc_apply_options *opt, tc_vec3 p1, tc_quat q1, tc_result *res)
 {
-    if (!c || !in || !res)
-        return TC_ERR_ARG;
-    tc_apply_options dflt;
-    if (!opt) {
-        tc_apply_options_default(c, &dflt);
-        opt = &dflt;
-    }
-    if (opt->level < 0 || opt->level > 3 || opt->max_steps < 0)
-        return TC_ERR_ARG;
-    memset(res, 0, sizeof *res);
-    res->pose = *in;
-    res->region = TC_REGION_OUTSIDE;
-    if (!c->has_ori)
-        res->flags |= TC_FLAG_NO_ORIENTATION;
-    if (opt->level == 0)
-        return TC_OK;
-    if (!tc_v3_finite(in->p) || !tc_q_finite(in->q))
-        return TC_ERR_ARG;
-
-    tc_vec3 p1 = tc_rigid_apply_p(&c->rigid, in->p);
-    tc_quat q1 = tc_rigid_apply_q(&c->rigid, in->q);
-    res->pose.p = p1;
-    res->pose.q = q1;
-    res->level = 1;
-    if (opt->level == 1)
-        return TC_OK;
-
     tc_vec3 dp;
     tc_quat dq;
     int region, folded;
@@ -386,18 +391,18 @@ int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose
     if (folded)
         res->flags |= TC_FLAG_FOLDED;
     if (region == TC_REGION_OUTSIDE)
-        return TC_OK; /* beyond the shell: level 1 only */
+        return; /* beyond the shell: level 1 only */
     tc_vec3 p2 = tc_v3_add(dp, p1);                                   /* eq. 7 */
     tc_quat q2 = c->has_ori ? tc_q_normalize(tc_q_mul(dq, q1)) : q1;
     res->pose.p = p2;
     res->pose.q = q2;
     res->level = 2;
     if (opt->level == 2)
-        return TC_OK;
+        return;
 
     if (region != TC_REGION_GRID) {
         res->flags |= TC_FLAG_FALLBACK; /* the shell is level 2's transition */
-        return TC_OK;
+        return;
     }
     /* Level 3: invert the spline from T p' (the level-2 estimate), bounded steps. */
     tc_vec3 u0v = affine_apply(c->T, p2);
@@ -423,7 +428,7 @@ int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose
     memcpy(res->uvw, ir.uvw, sizeof res->uvw);
     if (!ir.converged) {
         res->flags |= TC_FLAG_NOT_CONVERGED;
-        return TC_OK;
+        return;
     }
     /* The tet mesh and the spline bound slightly different volumes, so a sample level 2 puts
      * in the grid may have its root just outside the parameter box: the edge cells'
@@ -431,7 +436,7 @@ int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose
     for (int a = 0; a < 3; a++)
         if (ir.uvw[a] < -TC_EXTRAPOLATE || ir.uvw[a] > c->dim[a] - 1 + TC_EXTRAPOLATE) {
             res->flags |= TC_FLAG_FALLBACK;
-            return TC_OK;
+            return;
         }
     double u[3], uc[3];
     for (int a = 0; a < 3; a++) {
@@ -460,7 +465,223 @@ int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose
         res->pose.q = tc_q_normalize(tc_q_mul(quat_from_vals(v), q1));
     }
     res->level = 3;
+}
+
+
+/* The 7 model components at p1 (inside the grid region), or -1 if the model has no value. */
+static int model_values(const tc_calib *c, int model, tc_vec3 p1, tc_vec3 p2, double v[7])
+{
+    switch (model) {
+    case TC_MODEL_RBF_MQ: tc_rbf_eval(&c->rbf[TC_RBF_MQ], p1, v); return 0;
+    case TC_MODEL_RBF_TPS: tc_rbf_eval(&c->rbf[TC_RBF_TPS], p1, v); return 0;
+    case TC_MODEL_POLY: tc_polyfit_eval(&c->poly, p1, v); return 0;
+    case TC_MODEL_LUT: return tc_lut_eval(&c->lut, p1, v);
+    case TC_MODEL_CURVGRID: {
+        /* Start from the lattice position of level 2's estimate. */
+        tc_vec3 u0v = affine_apply(c->T, p2);
+        double u0[3] = {u0v.x, u0v.y, u0v.z}, u[3];
+        if (tc_curvgrid_locate(c->dim, c->tracked, p1, u0, 1e-11 * c->cell, TC_EXTRAPOLATE, u) < 0)
+            return -1;
+        tc_trilinear_eval(c->dim, 3, (const double *)c->err, u, v);
+        tc_trilinear_eval(c->dim, 4, (const double *)c->qerr, u, v + 3);
+        return 0;
+    }
+    default: return -1;
+    }
+}
+
+static void apply_model(const tc_calib *c, int model, tc_vec3 p1, tc_quat q1, tc_result *res)
+{
+    tc_vec3 dp;
+    tc_quat dq;
+    int region, folded;
+    if (model == TC_MODEL_BAKED) {
+        if (tc_tetmesh_correct(&c->baked, p1, &dp, &dq, &region, &folded) < 0)
+            return;
+        res->region = (uint8_t)region;
+        if (folded)
+            res->flags |= TC_FLAG_FOLDED;
+        res->pose.p = tc_v3_add(p1, dp);
+        res->pose.q = c->has_ori ? tc_q_normalize(tc_q_mul(dq, q1)) : q1;
+        res->level = 3;
+        return;
+    }
+    level2(c, p1, &dp, &dq, &region, &folded);
+    res->region = (uint8_t)region;
+    if (folded)
+        res->flags |= TC_FLAG_FOLDED;
+    if (region == TC_REGION_OUTSIDE)
+        return;
+    tc_vec3 p2 = tc_v3_add(dp, p1);
+    res->pose.p = p2;
+    res->pose.q = c->has_ori ? tc_q_normalize(tc_q_mul(dq, q1)) : q1;
+    res->level = 2;
+    double v[7];
+    if (region != TC_REGION_GRID || model_values(c, model, p1, p2, v) != 0) {
+        res->flags |= TC_FLAG_FALLBACK;
+        return;
+    }
+    res->pose.p = tc_v3_add(p1, tc_v3(v[0], v[1], v[2]));
+    if (c->has_ori)
+        res->pose.q = tc_q_normalize(tc_q_mul(quat_from_vals(v + 3), q1));
+    res->level = 3;
+}
+
+int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose *in, tc_result *res)
+{
+    if (!c || !in || !res)
+        return TC_ERR_ARG;
+    tc_apply_options dflt;
+    if (!opt) {
+        tc_apply_options_default(c, &dflt);
+        opt = &dflt;
+    }
+    int model = opt->model ? opt->model : c->default_model;
+    if (opt->level < 0 || opt->level > 3 || opt->max_steps < 0 || model < 1 || model >= TC_MODEL_COUNT ||
+        !(c->models & TC_MODEL_BIT(model)))
+        return TC_ERR_ARG;
+    memset(res, 0, sizeof *res);
+    res->pose = *in;
+    res->region = TC_REGION_OUTSIDE;
+    if (!c->has_ori)
+        res->flags |= TC_FLAG_NO_ORIENTATION;
+    if (opt->level == 0)
+        return TC_OK;
+    if (!tc_v3_finite(in->p) || !tc_q_finite(in->q))
+        return TC_ERR_ARG;
+
+    tc_vec3 p1 = tc_rigid_apply_p(&c->rigid, in->p);
+    tc_quat q1 = tc_rigid_apply_q(&c->rigid, in->q);
+    res->pose.p = p1;
+    res->pose.q = q1;
+    res->level = 1;
+    if (opt->level == 1)
+        return TC_OK;
+    if (model == TC_MODEL_LEVELS)
+        apply_levels(c, opt, p1, q1, res);
+    else
+        apply_model(c, model, p1, q1, res);
     return TC_OK;
+}
+
+double *tc_calib_model_values(const tc_calib *c)
+{
+    double *vals = malloc((size_t)c->npts * 7 * sizeof *vals);
+    if (!vals)
+        return NULL;
+    for (int v = 0; v < c->npts; v++) {
+        double *o = vals + (size_t)v * 7;
+        o[0] = c->err[v].x;
+        o[1] = c->err[v].y;
+        o[2] = c->err[v].z;
+        o[3] = c->qerr[v].w;
+        o[4] = c->qerr[v].x;
+        o[5] = c->qerr[v].y;
+        o[6] = c->qerr[v].z;
+    }
+    return vals;
+}
+
+/* Resample the level-3 model (level 2 where it falls back, nothing beyond the shell) onto
+ * a regular lattice over the tracked grid's bounding box. */
+static int build_lut(tc_calib *c)
+{
+    int refine = c->opt.lut_refine > 0 ? c->opt.lut_refine : 2;
+    double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY}, step[3];
+    int ld[3];
+    for (int v = 0; v < c->npts; v++) {
+        const double *p = &c->tracked[v].x;
+        for (int a = 0; a < 3; a++) {
+            lo[a] = fmin(lo[a], p[a]);
+            hi[a] = fmax(hi[a], p[a]);
+        }
+    }
+    for (int a = 0; a < 3; a++) {
+        ld[a] = (c->dim[a] - 1) * refine + 1;
+        step[a] = (hi[a] - lo[a]) / (ld[a] - 1);
+        if (!(step[a] > 0))
+            return TC_ERR_GRID;
+    }
+    int rc = tc_lut_init(ld, lo, step, &c->lut);
+    if (rc != TC_OK)
+        return rc;
+    tc_apply_options ao;
+    tc_apply_options_default(c, &ao);
+    ao.model = TC_MODEL_LEVELS;
+    for (int k = 0; k < ld[2]; k++)
+        for (int j = 0; j < ld[1]; j++)
+            for (int i = 0; i < ld[0]; i++) {
+                tc_vec3 p1 = tc_lut_point(&c->lut, i, j, k);
+                tc_result r;
+                memset(&r, 0, sizeof r);
+                r.pose.p = p1;
+                r.pose.q = tc_q_identity();
+                r.level = 1;
+                apply_levels(c, &ao, p1, tc_q_identity(), &r);
+                double *o = c->lut.val + ((size_t)i + (size_t)ld[0] * (j + (size_t)ld[1] * k)) * TC_LUT_NCOMP;
+                tc_vec3 d = tc_v3_sub(r.pose.p, p1);
+                tc_quat q = c->has_ori ? r.pose.q : tc_q_identity();
+                o[0] = d.x, o[1] = d.y, o[2] = d.z;
+                o[3] = q.w, o[4] = q.x, o[5] = q.y, o[6] = q.z;
+            }
+    return TC_OK;
+}
+
+static int build_models(tc_calib *c)
+{
+    unsigned want = c->opt.models;
+    int rc = TC_OK;
+    double *vals = NULL;
+    if (want & (TC_MODEL_BIT(TC_MODEL_RBF_MQ) | TC_MODEL_BIT(TC_MODEL_RBF_TPS) | TC_MODEL_BIT(TC_MODEL_POLY))) {
+        vals = tc_calib_model_values(c);
+        if (!vals)
+            return TC_ERR_NOMEM;
+    }
+    if (want & TC_MODEL_BIT(TC_MODEL_RBF_MQ)) {
+        double shape = c->opt.rbf_shape, score = 0;
+        if (!(shape > 0)) {
+            static const double cand[] = {0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0};
+            rc = tc_rbf_choose_shape(c->dim, c->tracked, vals, c->cell, cand, (int)(sizeof cand / sizeof cand[0]),
+                                     &shape, &score, NULL);
+        }
+        if (rc == TC_OK)
+            rc = tc_rbf_build(TC_RBF_MQ, c->npts, c->tracked, vals, shape, c->cell, &c->rbf[TC_RBF_MQ]);
+        if (rc != TC_OK)
+            goto out;
+        c->rbf[TC_RBF_MQ].score = score;
+        c->models |= TC_MODEL_BIT(TC_MODEL_RBF_MQ);
+    }
+    if (want & TC_MODEL_BIT(TC_MODEL_RBF_TPS)) {
+        rc = tc_rbf_build(TC_RBF_TPS, c->npts, c->tracked, vals, 0, c->cell, &c->rbf[TC_RBF_TPS]);
+        if (rc != TC_OK)
+            goto out;
+        c->models |= TC_MODEL_BIT(TC_MODEL_RBF_TPS);
+    }
+    if (want & TC_MODEL_BIT(TC_MODEL_POLY)) {
+        rc = tc_polyfit_build(c->dim, c->tracked, vals, c->opt.poly_degree ? c->opt.poly_degree : 3, &c->poly);
+        if (rc != TC_OK)
+            goto out;
+        c->models |= TC_MODEL_BIT(TC_MODEL_POLY);
+    }
+    if (want & TC_MODEL_BIT(TC_MODEL_CURVGRID))
+        c->models |= TC_MODEL_BIT(TC_MODEL_CURVGRID); /* the grid itself is the model */
+    if (want & TC_MODEL_BIT(TC_MODEL_LUT)) {
+        rc = build_lut(c);
+        if (rc != TC_OK)
+            goto out;
+        c->models |= TC_MODEL_BIT(TC_MODEL_LUT);
+    }
+    if (want & TC_MODEL_BIT(TC_MODEL_BAKED)) {
+        c->bake_n = c->opt.bake > 0 ? c->opt.bake : TC_BAKE_DEFAULT;
+        rc = tc_bake_build(&c->fwd, &c->cpos, &c->cq, c->has_ori, c->bake_n, c->opt.shell, c->opt.shell_scale,
+                           &c->baked);
+        if (rc != TC_OK)
+            goto out;
+        c->models |= TC_MODEL_BIT(TC_MODEL_BAKED);
+    }
+out:
+    free(vals);
+    return rc;
 }
 
 void tc_calib_dims(const tc_calib *c, int out_dim[3]) { memcpy(out_dim, c->dim, sizeof c->dim); }
@@ -476,4 +697,56 @@ void tc_calib_rigid(const tc_calib *c, double R[9], tc_vec3 *t, tc_quat *q)
         *t = c->rigid.t;
     if (q)
         *q = c->rigid.q;
+}
+
+unsigned tc_calib_models(const tc_calib *c) { return c->models; }
+int tc_calib_default_model(const tc_calib *c) { return c->default_model; }
+const char *tc_calib_select_reason(const tc_calib *c) { return c->select_reason; }
+
+int tc_calib_select_model(tc_calib *c, int model, const char *reason)
+{
+    if (!c || model < 1 || model >= TC_MODEL_COUNT || !(c->models & TC_MODEL_BIT(model)))
+        return TC_ERR_ARG;
+    c->default_model = model;
+    snprintf(c->select_reason, sizeof c->select_reason, "%s", reason ? reason : "");
+    return TC_OK;
+}
+
+void tc_calib_model_info(const tc_calib *c, tc_model_info *o)
+{
+    memset(o, 0, sizeof *o);
+    o->rbf_shape = c->rbf[TC_RBF_MQ].shape;
+    o->rbf_score = c->rbf[TC_RBF_MQ].score;
+    o->rbf_centres = c->npts;
+    o->poly_degree = c->poly.degree;
+    o->poly_terms = c->poly.nterms;
+    memcpy(o->lut_dim, c->lut.dim, sizeof o->lut_dim);
+    o->bake = c->bake_n;
+    if (c->models & TC_MODEL_BIT(TC_MODEL_BAKED)) {
+        memcpy(o->bake_dim, c->baked.dim, sizeof o->bake_dim);
+        o->bake_tets = c->baked.ntets;
+    }
+}
+
+void tc_calib_grid_data(const tc_calib *c, const tc_vec3 **correct, const tc_vec3 **tracked, const tc_vec3 **err)
+{
+    if (correct)
+        *correct = c->correct;
+    if (tracked)
+        *tracked = c->tracked;
+    if (err)
+        *err = c->err;
+}
+
+void tc_calib_mesh_vertices(const tc_calib *c, int out_dim[3], const tc_vec3 **vert)
+{
+    memcpy(out_dim, c->mesh[0].dim, sizeof c->mesh[0].dim);
+    *vert = c->mesh[0].vert;
+}
+
+tc_vec3 tc_calib_spline_point(const tc_calib *c, const double uvw[3])
+{
+    double v[3];
+    tc_tricubic_eval(&c->fwd, uvw, v, NULL);
+    return tc_v3(v[0], v[1], v[2]);
 }

@@ -3,6 +3,9 @@
 #ifndef TC_CALIB_INTERNAL_H
 #define TC_CALIB_INTERNAL_H
 
+#include "core/lut.h"
+#include "core/polyfit.h"
+#include "core/rbf.h"
 #include "core/rigid.h"
 #include "core/spline.h"
 #include "core/tetmesh.h"
@@ -34,11 +37,24 @@ struct tc_calib {
     double Tinv[12];         /* parameter -> real space */
     double cell;             /* mean cell edge in tracked space, for tolerances */
 
+    /* Extra models (calib.h enum tc_model); models = TC_MODEL_BIT mask of those present. */
+    unsigned models;
+    int default_model;
+    char select_reason[256];
+    tc_rbf rbf[2];           /* [TC_RBF_MQ], [TC_RBF_TPS]; centres = tracked */
+    tc_polyfit poly;
+    tc_lut lut;
+    tc_tetmesh baked;        /* fine lattice mesh, parity 0 */
+    int bake_n;
+
     tc_build_report report;
     uint32_t id;             /* CRC-32 of the blob this came from (0 = never saved) */
 };
 
 /* Pipeline helpers used by the blob loader after it filled the arrays. */
 int tc_calib_finish(tc_calib *cal);
+/* The 7 correction components per grid point (error vector, error quaternion) the RBF and
+ * polynomial models fit; malloc'd, caller frees. */
+double *tc_calib_model_values(const tc_calib *cal);
 
 #endif
