@@ -334,6 +334,7 @@ int tc_acqlog_set_meta(const char *text, size_t len, const char *key, const char
     size_t n = cut + (size_t)w;
     memcpy(buf + n, text + resume, len - resume);
     n += len - resume;
+    buf[n] = 0;
     *out_buf = buf;
     *out_len = n;
     return 0;

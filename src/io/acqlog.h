@@ -72,14 +72,14 @@ void tc_acqlog_fini(tc_acqlog *log);
 int tc_acqlog_format_header(const tc_acqlog_meta *meta, char *buf, size_t cap);
 /* One point line with its newline; numbers %.17g (lossless). Length or -1. */
 int tc_acqlog_format_point(const tc_acq_point *pt, char *buf, size_t cap);
-/* The complete grid (header + every point in slot order) in a malloc'd buffer. Returns 0,
+/* The complete grid (header + every point in slot order) in a malloc'd NUL-terminated buffer. Returns 0,
  * or -1 with err naming the first missing point. */
 int tc_acqlog_format_grid(const tc_acqlog *log, char **out_buf, size_t *out_len, char *err,
                           size_t errlen);
 
 /* Set metadata "# key: value" in a CSV text: replaces the key's line among the lines before
  * the header, else inserts it just before the header. value must be one line. Result in a
- * malloc'd buffer. Returns 0, or -1 (no header line, bad key/value, out of memory). */
+ * malloc'd NUL-terminated buffer. Returns 0, or -1 (no header line, bad key/value, out of memory). */
 int tc_acqlog_set_meta(const char *text, size_t len, const char *key, const char *value,
                        char **out_buf, size_t *out_len);
 

@@ -159,6 +159,8 @@ typedef struct {
     int have_status;
     int have_prev;
     tc_pose prev;          /* last accepted raw mean pose */
+    int have_last;
+    tc_pose last;          /* latest raw pose received */
     int stdin_open;
     char inbuf[512];
     size_t inlen;
@@ -355,6 +357,8 @@ static int next_pose(session *s, tc_pose *out, int timeout_ms)
             return -1;
         }
         *out = m.u.pose.raw;
+        s->last = *out;
+        s->have_last = 1;
         return 1;
     }
 }
@@ -657,6 +661,9 @@ static int run_grid(session *s, const grid_opts *o)
             s->have_prev = 1;
             s->prev = log.point[log.last_slot].tracked;
         }
+        if (log.meta.samples > 0 && log.meta.samples != s->samples)
+            fprintf(stderr, "%s: warning: %s was taken with %d samples per point, now %d\n", g_cmd, jpath,
+                    log.meta.samples, s->samples);
         machine(s, "RESUMED %d %d\n", log.present, log.npoints);
         human(s, "resuming %s: %d of %d points present (%d lines, %d superseded)\n", jpath, log.present,
               log.npoints, log.entries, log.superseded);
@@ -718,8 +725,10 @@ static int run_grid(session *s, const grid_opts *o)
                 } else {
                     machine(s, "REDO\n");
                     announce_point(s, &plan, prev, log.present, planned_total, "again: ");
-                    /* the sensor goes back to where it was: no 'moved' test against itself */
-                    s->have_prev = 0;
+                    /* The sensor goes back to where it was: in --auto it must move from where
+                     * it is now (normally the next point), not from the point redone. */
+                    s->have_prev = s->have_last;
+                    s->prev = s->last;
                     rc = measure(s, &r);
                     if (rc == MEAS_ERROR)
                         goto out;
@@ -835,7 +844,8 @@ static int run_qcorrect(session *s, tc_vec3 a, tc_vec3 b, const char *cal_path, 
         }
         if (rc == MEAS_REDO) {
             step = step > 0 ? step - 2 : -1;
-            s->have_prev = 0;
+            s->have_prev = s->have_last;
+            s->prev = s->last;
             continue;
         }
         q[step] = tc_q_normalize(tc_q_mul(qR, r.mean.q)); /* into {F} by level 1 */
