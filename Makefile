@@ -21,7 +21,7 @@ demo: build
 	@scripts/demo $(BUILD)
 
 check: build
-	@scripts/deps --python
+	@scripts/deps --test
 	@cd $(BUILD) && ctest --output-on-failure --no-tests=error -j2
 
 clean:
