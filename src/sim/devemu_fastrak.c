@@ -337,9 +337,11 @@ bad:
     emu->bad_commands++;
 }
 
+/* Every other letter command takes arguments up to CR (O, H, l, x, v, and the
+ * ones we ignore), so a letter starts a line. */
 static int starts_line(uint8_t b)
 {
-    return b == 'O' || b == 'H' || b == 'l' || b == 'x' || b == 'v' || isalpha(b);
+    return isalpha(b);
 }
 
 static void feed_byte(tcsim_fastrak_emu *emu, uint8_t b, int64_t now_ns, tcsim_sample_fn sample,

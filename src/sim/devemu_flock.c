@@ -250,7 +250,9 @@ static void put_word(tcsim_out *out, unsigned v)
     tcsim_out_put(out, b, 2);
 }
 
-static void examine(tcsim_flock_emu *emu, int addr, uint8_t param, tcsim_out *out)
+/* All units share one crystal, rate and error register, so the reply does not depend
+ * on which unit the prefix named. */
+static void examine(tcsim_flock_emu *emu, uint8_t param, tcsim_out *out)
 {
     switch (param) {
     case PARAM_SW_REVISION:
@@ -299,7 +301,6 @@ static void examine(tcsim_flock_emu *emu, int addr, uint8_t param, tcsim_out *ou
         set_error(emu, TCSIM_FLOCK_ERR_RS232_CMD, param);
         break;
     }
-    (void)addr;
 }
 
 static void change(tcsim_flock_emu *emu, int64_t now_ns)
@@ -428,7 +429,7 @@ static void execute(tcsim_flock_emu *emu, int64_t now_ns, tcsim_sample_fn sample
         change(emu, now_ns);
         break;
     case CMD_EXAMINE:
-        examine(emu, addr, emu->param, out);
+        examine(emu, emu->param, out);
         break;
     case CMD_SLEEP:
         emu->awake = 0;
