@@ -46,7 +46,7 @@ static void usage(FILE *f)
             "                         [--into GRID.csv] [common]\n"
             "       tcal-acquire test (--points N [--seed S] --grid LxMxN --spacing S [--origin X,Y,Z]\n"
             "                         [--lattice D] [--orientation fixed|random] | --points-file FILE)\n"
-            "                         -o TEST.csv [common]\n"
+            "                         -o TEST.csv [--resume] [common]\n"
             "       tcal-acquire compare GRID1.csv GRID2.csv [--json]\n"
             "\n"
             "common: (--unix PATH | --udp HOST[:PORT]) [--sensor N] [--samples N] [--window S]\n"
@@ -989,13 +989,93 @@ fail:
     return -1;
 }
 
-static int run_test(session *s, test_plan *tp, const char *out_path, int force)
+/* A growing text buffer (the test file is kept in memory and written whole at the end). */
+typedef struct {
+    char *p;
+    size_t len, cap;
+} textbuf;
+
+static int tb_add(textbuf *tb, const char *s, size_t n)
+{
+    if (tb->len + n + 1 > tb->cap) {
+        size_t cap = (tb->cap ? tb->cap * 2 : 4096) + n;
+        char *p = realloc(tb->p, cap);
+        if (!p)
+            return -1;
+        tb->p = p;
+        tb->cap = cap;
+    }
+    memcpy(tb->p + tb->len, s, n);
+    tb->len += n;
+    tb->p[tb->len] = 0;
+    return 0;
+}
+
+/* --resume of a test journal: keep its intact part if its rows are the plan's first ones. */
+static int load_test_journal(const char *jpath, const test_plan *tp, textbuf *tb, int *out_done,
+                             tc_pose *out_last)
+{
+    char *buf, err[512];
+    size_t len;
+    if (tc_read_file(jpath, &buf, &len, 256u << 20, err, sizeof err) != 0) {
+        fprintf(stderr, "%s: %s\n", g_cmd, err);
+        return -1;
+    }
+    size_t valid = len;
+    while (valid > 0 && buf[valid - 1] != '\n')
+        valid--; /* a torn last append */
+    tc_testfile tf;
+    int done = 0;
+    if (tc_testfile_parse(buf, valid, jpath, &tf, err, sizeof err) == 0) {
+        done = tf.n;
+        if (tf.has_orientation != tp->has_q) {
+            fprintf(stderr, "%s: %s: orientation columns differ from this plan\n", g_cmd, jpath);
+            goto bad;
+        }
+        if (done > tp->n) {
+            fprintf(stderr, "%s: %s has %d points, the plan %d\n", g_cmd, jpath, done, tp->n);
+            goto bad;
+        }
+        for (int m = 0; m < done; m++)
+            if (!correct_matches(tf.correct[m].p, tp->correct[m].p)) {
+                fprintf(stderr, "%s: %s:%d: point %d is not this plan's (different --seed/--points?)\n",
+                        g_cmd, jpath, tf.line[m], m);
+                goto bad;
+            }
+        if (done > 0)
+            *out_last = tf.tracked[done - 1];
+        tc_testfile_fini(&tf);
+    } else if (!strstr(err, "no test points")) {
+        fprintf(stderr, "%s: %s\n", g_cmd, err);
+        free(buf);
+        return -1;
+    }
+    if (tb_add(tb, buf, valid) != 0) {
+        free(buf);
+        return -1;
+    }
+    free(buf);
+    *out_done = done;
+    if (valid < len)
+        fprintf(stderr, "%s: %s: dropped a torn last line\n", g_cmd, jpath);
+    return 0;
+bad:
+    tc_testfile_fini(&tf);
+    free(buf);
+    return -1;
+}
+
+static int run_test(session *s, test_plan *tp, const char *out_path, int force, int resume)
 {
     char jpath[4096], err[512];
     snprintf(jpath, sizeof jpath, "%s.partial", out_path);
     struct stat sb;
-    if (!force && stat(out_path, &sb) == 0) {
+    if (!force && !resume && stat(out_path, &sb) == 0) {
         fprintf(stderr, "%s: %s exists (--force to replace it)\n", g_cmd, out_path);
+        return EXIT_FAIL;
+    }
+    if (resume && stat(jpath, &sb) != 0) {
+        fprintf(stderr, "%s: --resume: no journal %s\n", g_cmd, jpath);
         return EXIT_FAIL;
     }
     if (session_open(s) != 0)
@@ -1005,24 +1085,39 @@ static int run_test(session *s, test_plan *tp, const char *out_path, int force)
         if (next_pose(s, &p, 50) < 0)
             return EXIT_FAIL;
     }
-    size_t cap = 1024 + (size_t)tp->n * 420, len = 0;
-    char *text = malloc(cap);
-    if (!text)
-        return EXIT_FAIL;
-    len += (size_t)snprintf(text, cap, "# units: %s\n# samples: %d\n%s,x,y,z,qw,qx,qy,qz,n,sd_pos,sd_angle_deg\n",
-                            s->units, s->samples,
-                            tp->has_q ? "x_correct,y_correct,z_correct,qw_correct,qx_correct,qy_correct,qz_correct"
-                                      : "x_correct,y_correct,z_correct");
-    if (force)
-        unlink(jpath);
-    tc_appendlog jl;
-    if (tc_appendlog_create(&jl, jpath, text, len, err, sizeof err) != 0) {
-        fprintf(stderr, "%s: %s\n", g_cmd, err);
-        free(text);
-        return EXIT_FAIL;
+    textbuf tb = {0};
+    tc_appendlog jl = {.fd = -1};
+    int exit_code = EXIT_FAIL, first = 0;
+    if (resume) {
+        tc_pose last;
+        if (load_test_journal(jpath, tp, &tb, &first, &last) != 0)
+            goto out;
+        if (tc_appendlog_reopen(&jl, jpath, tb.len, err, sizeof err) != 0) {
+            fprintf(stderr, "%s: %s\n", g_cmd, err);
+            goto out;
+        }
+        if (first > 0) {
+            s->have_prev = 1;
+            s->prev = last;
+        }
+        machine(s, "RESUMED %d %d\n", first, tp->n);
+        human(s, "resuming %s: %d of %d test points present\n", jpath, first, tp->n);
+    } else {
+        char head[256];
+        int n = snprintf(head, sizeof head, "# units: %s\n# samples: %d\n%s,x,y,z,qw,qx,qy,qz,n,sd_pos,sd_angle_deg\n",
+                         s->units, s->samples,
+                         tp->has_q ? "x_correct,y_correct,z_correct,qw_correct,qx_correct,qy_correct,qz_correct"
+                                   : "x_correct,y_correct,z_correct");
+        if (n < 0 || (size_t)n >= sizeof head || tb_add(&tb, head, (size_t)n) != 0)
+            goto out;
+        if (force)
+            unlink(jpath);
+        if (tc_appendlog_create(&jl, jpath, tb.p, tb.len, err, sizeof err) != 0) {
+            fprintf(stderr, "%s: %s\n", g_cmd, err);
+            goto out;
+        }
     }
-    int exit_code = EXIT_FAIL;
-    for (int m = 0; m < tp->n; m++) {
+    for (int m = first; m < tp->n; m++) {
         const tc_pose *c = &tp->correct[m];
         machine(s, "PLACE-TEST %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n", m, c->p.x, c->p.y, c->p.z,
                 c->q.w, c->q.x, c->q.y, c->q.z);
@@ -1041,6 +1136,8 @@ static int run_test(session *s, test_plan *tp, const char *out_path, int force)
         if (rc == MEAS_QUIT) {
             exit_code = EXIT_INCOMPLETE;
             machine(s, "INCOMPLETE %d %d %s\n", m, tp->n, jpath);
+            human(s, "stopped with %d of %d test points; continue with --resume (journal %s)\n", m, tp->n,
+                  jpath);
             goto out;
         }
         if (rc == MEAS_SKIP || rc == MEAS_REDO) {
@@ -1049,33 +1146,35 @@ static int run_test(session *s, test_plan *tp, const char *out_path, int force)
             m--;
             continue;
         }
-        char line[600];
-        int n = 0;
-        n += snprintf(line + n, sizeof line - (size_t)n, "%.17g,%.17g,%.17g,", c->p.x, c->p.y, c->p.z);
+        const tc_pose *t = &r.mean;
+        char line[1024];
+        int n = snprintf(line, sizeof line, "%.17g,%.17g,%.17g,", c->p.x, c->p.y, c->p.z);
         if (tp->has_q)
             n += snprintf(line + n, sizeof line - (size_t)n, "%.17g,%.17g,%.17g,%.17g,", c->q.w, c->q.x,
                           c->q.y, c->q.z);
-        const tc_pose *t = &r.mean;
-        n += snprintf(line + n, sizeof line - (size_t)n, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%.6g,%.6g\n",
-                      t->p.x, t->p.y, t->p.z, t->q.w, t->q.x, t->q.y, t->q.z, r.n, r.pos_sd, r.angle_sd / DEG);
+        n += snprintf(line + n, sizeof line - (size_t)n,
+                      "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%.6g,%.6g\n", t->p.x, t->p.y, t->p.z,
+                      t->q.w, t->q.x, t->q.y, t->q.z, r.n, r.pos_sd, r.angle_sd / DEG);
+        if (n <= 0 || (size_t)n >= sizeof line) /* 17 numbers of at most 24 characters fit */
+            goto out;
         if (tc_appendlog_append(&jl, line, (size_t)n, err, sizeof err) != 0) {
             fprintf(stderr, "%s: %s\n", g_cmd, err);
             goto out;
         }
-        memcpy(text + len, line, (size_t)n);
-        len += (size_t)n;
+        if (tb_add(&tb, line, (size_t)n) != 0)
+            goto out;
         machine(s, "ACCEPTED %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g %d %.6g %.6g\n", m, t->p.x, t->p.y,
                 t->p.z, t->q.w, t->q.x, t->q.y, t->q.z, r.n, r.pos_sd, r.angle_sd / DEG);
         human(s, "  accepted: tracked (%.4f, %.4f, %.4f), sd %.4f %s %.3f deg\n", t->p.x, t->p.y, t->p.z,
               r.pos_sd, s->units, r.angle_sd / DEG);
     }
     tc_testfile tf;
-    if (tc_testfile_parse(text, len, out_path, &tf, err, sizeof err) != 0) {
+    if (tc_testfile_parse(tb.p, tb.len, out_path, &tf, err, sizeof err) != 0) {
         fprintf(stderr, "%s: internal error, the test file does not read back: %s\n", g_cmd, err);
         goto out;
     }
     tc_testfile_fini(&tf);
-    if (tc_atomic_write(out_path, text, len, err, sizeof err) != 0) {
+    if (tc_atomic_write(out_path, tb.p, tb.len, err, sizeof err) != 0) {
         fprintf(stderr, "%s: %s\n", g_cmd, err);
         goto out;
     }
@@ -1085,7 +1184,7 @@ static int run_test(session *s, test_plan *tp, const char *out_path, int force)
     exit_code = 0;
 out:
     tc_appendlog_close(&jl);
-    free(text);
+    free(tb.p);
     return exit_code;
 }
 
@@ -1397,7 +1496,7 @@ int main(int argc, char **argv)
                                   random_q == 1, go.has_q_correct, go.q_correct, 2 * s.move_min) != 0)
                 return EXIT_FAIL;
         }
-        rc = run_test(&s, &tp, go.out_path, go.force);
+        rc = run_test(&s, &tp, go.out_path, go.force, go.resume);
         free(tp.correct);
     }
     session_close(&s);

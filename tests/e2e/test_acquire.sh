@@ -105,6 +105,24 @@ import json; d = json.load(open('$WORK/acqtest.json')); l = d['levels'][2]
 print('acquired test points (20): level-3 median %.4f in, %.3f deg' % (l['position']['median'], l['orientation_deg']['median']))
 assert d['points'] == 20 and l['position']['median'] < 0.05 and l['orientation_deg']['median'] < 0.5, l"
 
+# Test points survive a kill too: --resume keeps the rows taken (same --seed = same points).
+TARGS="--unix $SOCK --points 8 --seed 6 --grid 7x5x3 --spacing 4.1 --orientation random -o $WORK/kt.csv $STILL --auto"
+out=$(person --seed 14 --kill-after 0.8 -- "$ACQ" test $TARGS) || fail "test kill run: $out"
+if [ "$(jget "$out" 'd["killed"]')" = True ] && [ -f "$WORK/kt.csv.partial" ]; then
+    cp "$WORK/kt.csv.partial" "$WORK/ktsnap"
+    out=$(person --seed 15 -- "$ACQ" test $TARGS --resume) || fail "test resume: $out"
+    [ "$(jget "$out" 'd["exit"]')" = 0 ] || fail "test resume exit: $out"
+    python3 -c "
+import sys
+snap = open(sys.argv[1]).read(); final = open(sys.argv[2]).read()
+assert final.startswith(snap[:snap.rfind(chr(10)) + 1]), 'rows taken before the kill changed'
+assert sum(1 for l in final.splitlines() if l[:1].isdigit() or l[:1] == '-') == 8" "$WORK/ktsnap" "$WORK/kt.csv" \
+        || fail "test file after resume"
+    echo "test points: killed after $(grep -c '^[-0-9]' "$WORK/ktsnap") rows, resumed, 8 rows"
+else
+    echo "test points: the kill came too late or too early ($out); resume not exercised"
+fi
+
 # ---- 2. kill test ----
 KG=$WORK/kill.csv
 KARGS="--grid 4x3x2 --spacing 4.1 --origin 4.1,4.1,0 -o $KG $STILL --auto"
