@@ -467,3 +467,106 @@ def test_pip_installs_into_a_venv(tmp_path):
                        text=True, env=env, timeout=30)
     assert r.returncode == 0 and "--udp" in r.stdout
     assert not os.path.exists(os.path.join(PKG, "build")), "pip left a build dir in the source tree"
+
+
+# ---------------------------------------------------------------- UDP state machine, fake daemon
+
+class FakeDaemon:
+    """A UDP socket we answer by hand, to drive the client through PROTOCOL.md 4.2."""
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = self.sock.getsockname()[1]
+        self.peer = None
+        self.seq = 100
+
+    def recv(self, timeout=2.0):
+        self.sock.settimeout(timeout)
+        data, self.peer = self.sock.recvfrom(4096)
+        msgs = list(P.iter_datagram(data))
+        assert len(msgs) == 1 and msgs[0].ok, msgs
+        return msgs[0].message, len(data)
+
+    def send(self, *msgs):
+        out = b""
+        for m in msgs:
+            if isinstance(m, bytes):
+                out += m
+            else:
+                self.seq += 1
+                out += P.encode(m, self.seq)
+        self.sock.sendto(out, self.peer)
+
+    def close(self):
+        self.sock.close()
+
+
+def test_udp_handshake_gaps_renewal_and_bad_version_with_a_fake_daemon():
+    fd = FakeDaemon()
+    try:
+        cl = trackcal.subscribe_udp("127.0.0.1", fd.port, lease_ms=1500, raw=True, timeout=None)
+        sub, size = fd.recv()
+        assert isinstance(sub, P.Subscribe) and size == 44
+        assert sub.lease_ms == 1500 and sub.options == P.Option.RAW | P.Option.STATUS
+        # A CHALLENGE for someone else's nonce is ignored; ours is answered with a CONFIRM.
+        fd.send(P.Challenge(nonce=sub.nonce ^ 1, cookie=111))
+        fd.send(P.Challenge(nonce=sub.nonce, cookie=222))
+        assert cl.next_message(0.3) is None
+        conf, size = fd.recv()
+        assert isinstance(conf, P.SubscribeConfirm) and size == 36
+        assert (conf.cookie, conf.nonce, conf.lease_ms) == (222, sub.nonce, 1500)
+        assert cl.state == trackcal.UdpState.CONFIRMING
+        # SUBSCRIBED + two poses with a seq gap of one, an unknown type and a v2 message.
+        pose = P.Pose(frame=9, sensor=1, x=1.5, flags=P.PoseFlag.FRAME_END)
+        unknown = struct.pack(">IHBBI", 14, 0x7777, 1, 0, 0) + b"hi"
+        v2 = struct.pack(">IHBBI", 12, 0x0302, 2, 0, 0)
+        fd.seq = 0
+        fd.send(P.Subscribed(lease_ms=1500, options=3, nonce=sub.nonce), pose, unknown, v2)
+        fd.seq += 1  # lose one message
+        fd.send(P.Pose(frame=10, sensor=1, y=-2.0, flags=P.PoseFlag.FRAME_END))
+        got = [cl.next_message(1.0) for _ in range(3)]
+        assert isinstance(got[0], P.Subscribed) and cl.state == trackcal.UdpState.SUBSCRIBED
+        assert [(p.frame, p.x, p.y) for p in got[1:]] == [(9, 1.5, 0.0), (10, 0.0, -2.0)]
+        assert cl.stats.lost == 1 and cl.stats.skipped == 2
+        # Renewal at a third of the lease (0.5 s), with the same cookie.
+        assert cl.next_message(0.25) is None
+        with pytest.raises(socket.timeout):
+            fd.recv(0.01)  # not yet
+        assert cl.next_message(0.5) is None
+        ren, _ = fd.recv(0.1)
+        assert isinstance(ren, P.SubscribeConfirm) and ren.cookie == 222
+        # A stale cookie earns a new CHALLENGE: the client confirms the new cookie at once.
+        fd.send(P.Challenge(nonce=sub.nonce, cookie=333))
+        assert cl.next_message(0.1) is None
+        ren, _ = fd.recv(0.5)
+        assert isinstance(ren, P.SubscribeConfirm) and ren.cookie == 333
+        # ERROR bad-version: delivered, then the client is done.
+        fd.send(P.Error(code=P.ErrorCode.BAD_VERSION, about_type=0x0203, about_seq=ren.seq, text="v1"))
+        err = cl.next_message(1.0)
+        assert isinstance(err, P.Error) and err.code_name == "bad-version"
+        with pytest.raises(trackcal.ConnectionClosed):
+            cl.next_message(0.5)
+        cl.close()
+    finally:
+        fd.close()
+
+
+def test_udp_backs_off_after_error_full():
+    fd = FakeDaemon()
+    try:
+        cl = trackcal.subscribe_udp("127.0.0.1", fd.port, timeout=None)
+        sub, _ = fd.recv()
+        assert sub.lease_ms == 0  # 0 = the daemon's default
+        fd.send(P.Error(code=P.ErrorCode.FULL, about_type=0x0201, about_seq=sub.seq, text="full"))
+        t0 = time.monotonic()
+        err = cl.next_message(1.0)
+        assert isinstance(err, P.Error) and err.code == P.ErrorCode.FULL
+        assert cl.next_message(2.5) is None
+        again, _ = fd.recv(0.1)
+        assert isinstance(again, P.Subscribe) and again.nonce == sub.nonce
+        waited = time.monotonic() - t0
+        assert 1.8 < waited < 2.6, waited  # 2 s back-off, not the 0.5 s resend
+        cl.close()
+    finally:
+        fd.close()

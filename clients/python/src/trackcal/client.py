@@ -13,7 +13,7 @@ import select
 import socket
 import time
 from dataclasses import dataclass
-from typing import Deque, Iterator, Optional, Tuple, Union
+from typing import Deque, Iterator, Optional, Tuple, TypeVar, Union
 
 from . import protocol as P
 
@@ -58,6 +58,8 @@ class ClientStats:
     lease_ms: int = 0    # lease granted last
     options: int = 0     # options granted last (UDP) or requested (stream)
 
+
+_C = TypeVar("_C", bound="Client")
 
 Deliverable = Union[P.Pose, P.Status, P.Hello, P.Error, P.Ack, P.Subscribed]
 
@@ -149,7 +151,7 @@ class Client:
         while True:
             m = self.next_message(timeout)
             if m is None:
-                raise TimeoutError("no message from trackcald for %g s" % timeout)
+                raise TimeoutError("no message from trackcald for %s s" % timeout)
             yield m
 
     def poses(self, timeout: Optional[float] = None, count: Optional[int] = None) -> Iterator[P.Pose]:
@@ -163,7 +165,7 @@ class Client:
         while count is None or n < count:
             left = None if deadline is None else deadline - time.monotonic()
             if left is not None and left <= 0:
-                raise TimeoutError("no pose from trackcald for %g s" % timeout)
+                raise TimeoutError("no pose from trackcald for %s s" % timeout)
             m = self.next_message(left)
             if isinstance(m, P.Pose):
                 n += 1
@@ -171,7 +173,7 @@ class Client:
                     deadline = time.monotonic() + timeout
                 yield m
             elif m is None:
-                raise TimeoutError("no pose from trackcald for %g s" % timeout)
+                raise TimeoutError("no pose from trackcald for %s s" % timeout)
 
     def __iter__(self) -> Iterator[P.Pose]:
         return self.poses()
@@ -248,10 +250,10 @@ class Client:
             self.closed = True
             self._sock.close()
 
-    def __enter__(self):
+    def __enter__(self: "_C") -> "_C":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
@@ -363,7 +365,8 @@ class UdpClient(Client):
             raise
         sock.setblocking(False)
         super().__init__(sock)
-        self.address = addr                      # the daemon's
+        self.host, self.port = host, port
+        self.address = addr                      # the daemon's, as resolved
         self.local_address = sock.getsockname()  # ours: the subscription's key at the daemon
         self.lease_ms = lease_ms
         self.options = (P.Option.RAW if raw else 0) | (P.Option.STATUS if status else 0)
@@ -413,6 +416,10 @@ class UdpClient(Client):
         return max(0.0, due - self._now())
 
     def _run_timers(self) -> None:
+        if self.state == UdpState.FAILED:
+            if not self._queue:
+                raise ConnectionClosed("trackcald refused us: ERROR bad-version")
+            return
         now = self._now()
         if self.state == UdpState.SUBSCRIBING and now >= self._next_send:
             self._send_subscribe()
@@ -446,6 +453,7 @@ class UdpClient(Client):
                     self.stats.skipped += 1
                 continue
             m = r.message
+            assert m is not None  # r.ok
             if isinstance(m, P.Challenge):
                 self._on_challenge(m)
                 continue
@@ -466,7 +474,7 @@ class UdpClient(Client):
             elif not isinstance(m, (P.Pose, P.Status, P.Ack, P.Hello)):
                 self.stats.skipped += 1  # client->daemon types have no business here
                 continue
-            self._deliver(m)  # type: ignore[arg-type]
+            self._deliver(m)
 
     def _on_challenge(self, m: P.Challenge) -> None:
         if m.nonce != self.nonce or self.state == UdpState.FAILED:
@@ -501,7 +509,7 @@ class UdpClient(Client):
             left = deadline - self._now()
             if left <= 0:
                 raise TimeoutError("no SUBSCRIBED from trackcald at %s:%s within %g s"
-                                   % (self.address[0], self.address[1], timeout))
+                                   % (self.host, self.port, timeout))
             due = self._timer_due_in()
             r, _, _ = select.select([self._sock], [], [], min(left, due if due is not None else left))
             if r:

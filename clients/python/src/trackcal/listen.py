@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import List, Optional, Sequence
+from typing import List, Optional, Sequence, TextIO, Tuple
 
 from . import protocol as P
 from .client import Client, ConnectionClosed, DaemonError, connect_unix, subscribe_udp
@@ -41,7 +41,7 @@ def csv_row(p: P.Pose, raw: bool) -> str:
     return ",".join(str(v) for v in vals)
 
 
-def _parse_hostport(s: str) -> tuple:
+def _parse_hostport(s: str) -> Tuple[str, int]:
     if s.startswith("["):
         host, _, rest = s[1:].partition("]")
         port = rest[1:] if rest.startswith(":") else ""
@@ -54,7 +54,7 @@ def _parse_hostport(s: str) -> tuple:
     return host, int(port) if port else P.DEFAULT_PORT
 
 
-def _print_status(st: P.Status, out) -> None:
+def _print_status(st: P.Status, out: TextIO) -> None:
     print("status: %s (%s), level %d, calib 0x%08x %s, %d sensors, %.1f Hz, units %s, "
           "ok %d, dropped %d, lost %d, %s" % (
               st.state_name, _clean(st.state_text), st.level, st.calib_id, _clean(st.calib_name),

@@ -14,12 +14,12 @@ import enum
 import math
 import struct
 from dataclasses import dataclass, fields
-from typing import Dict, Iterator, Optional, Tuple, Type, Union
+from typing import Any, ClassVar, Dict, Iterator, Optional, Tuple, Type, Union
 
 __all__ = [
     "VERSION_MAJOR", "VERSION_MINOR", "HEADER_LEN", "MAX_MSG_LEN", "MAX_DGRAM", "DEFAULT_PORT",
     "DEFAULT_MCAST_PORT", "MsgType", "PoseFlag", "Option", "Cap", "ErrorCode", "DeviceState",
-    "Region", "DecodeStatus", "ProtocolError", "Header", "Pose", "Status", "Hello", "Error",
+    "Region", "DecodeStatus", "ProtocolError", "Pose", "Status", "Hello", "Error",
     "Ack", "Subscribe", "Challenge", "SubscribeConfirm", "Subscribed", "Unsubscribe",
     "Reload", "GetStatus", "SetLevel", "Message", "Decoded", "decode", "iter_datagram",
     "encode", "encoded_len", "StreamDecoder", "siphash24", "cookie", "MESSAGE_CLASSES",
@@ -160,7 +160,7 @@ class Pose:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.POSE
+    TYPE: ClassVar[MsgType] = MsgType.POSE
 
     @property
     def position(self) -> Tuple[float, float, float]:
@@ -197,9 +197,9 @@ class Pose:
     def region_name(self) -> str:
         return {0: "grid", 1: "shell", 2: "outside"}.get(self.region, "?")
 
-    def to_array(self):  # -> numpy.ndarray
-        """[x, y, z, qw, qx, qy, qz] as a numpy array (needs numpy)."""
-        import numpy as np
+    def to_array(self) -> Any:
+        """[x, y, z, qw, qx, qy, qz] as a numpy array (needs numpy, an optional dependency)."""
+        import numpy as np  # type: ignore[import-not-found, unused-ignore]
         return np.array([self.x, self.y, self.z, self.qw, self.qx, self.qy, self.qz])
 
 
@@ -225,7 +225,7 @@ class Status:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.STATUS
+    TYPE: ClassVar[MsgType] = MsgType.STATUS
 
     @property
     def state_name(self) -> str:
@@ -243,7 +243,7 @@ class Hello:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.HELLO
+    TYPE: ClassVar[MsgType] = MsgType.HELLO
 
 
 @dataclass
@@ -256,7 +256,7 @@ class Error:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.ERROR
+    TYPE: ClassVar[MsgType] = MsgType.ERROR
 
     @property
     def code_name(self) -> str:
@@ -271,7 +271,7 @@ class Ack:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.ACK
+    TYPE: ClassVar[MsgType] = MsgType.ACK
 
 
 @dataclass
@@ -283,7 +283,7 @@ class Subscribe:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.SUBSCRIBE
+    TYPE: ClassVar[MsgType] = MsgType.SUBSCRIBE
 
 
 @dataclass
@@ -294,7 +294,7 @@ class Challenge:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.CHALLENGE
+    TYPE: ClassVar[MsgType] = MsgType.CHALLENGE
 
 
 @dataclass
@@ -307,7 +307,7 @@ class SubscribeConfirm:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.SUBSCRIBE_CONFIRM
+    TYPE: ClassVar[MsgType] = MsgType.SUBSCRIBE_CONFIRM
 
 
 @dataclass
@@ -319,7 +319,7 @@ class Subscribed:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.SUBSCRIBED
+    TYPE: ClassVar[MsgType] = MsgType.SUBSCRIBED
 
 
 @dataclass
@@ -329,7 +329,7 @@ class Unsubscribe:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.UNSUBSCRIBE
+    TYPE: ClassVar[MsgType] = MsgType.UNSUBSCRIBE
 
 
 @dataclass
@@ -338,7 +338,7 @@ class Reload:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.RELOAD
+    TYPE: ClassVar[MsgType] = MsgType.RELOAD
 
 
 @dataclass
@@ -347,7 +347,7 @@ class GetStatus:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.GET_STATUS
+    TYPE: ClassVar[MsgType] = MsgType.GET_STATUS
 
 
 @dataclass
@@ -357,24 +357,15 @@ class SetLevel:
     seq: int = 0
     ver_major: int = VERSION_MAJOR
     ver_minor: int = VERSION_MINOR
-    TYPE = MsgType.SET_LEVEL
+    TYPE: ClassVar[MsgType] = MsgType.SET_LEVEL
 
 
 Message = Union[Pose, Status, Hello, Error, Ack, Subscribe, Challenge, SubscribeConfirm,
                 Subscribed, Unsubscribe, Reload, GetStatus, SetLevel]
 
-MESSAGE_CLASSES: Dict[int, Type] = {c.TYPE: c for c in (
+MESSAGE_CLASSES: Dict[int, Type[Any]] = {c.TYPE: c for c in (
     Pose, Status, Hello, Error, Ack, Subscribe, Challenge, SubscribeConfirm, Subscribed,
     Unsubscribe, Reload, GetStatus, SetLevel)}
-
-
-@dataclass
-class Header:
-    length: int
-    type: int
-    ver_major: int
-    ver_minor: int
-    seq: int
 
 
 @dataclass
@@ -434,7 +425,7 @@ _POSE_FIX = struct.Struct(">IHBBHHQqq7d")
 _POSE_RAW = struct.Struct(">7d")
 
 
-def _parse_pose(p: bytes) -> dict:
+def _parse_pose(p: bytes) -> Dict[str, Any]:
     _need(p, 92, "POSE")
     (frame, sensor, level, region, flags, _res, t_dev, t_mono, t_real,
      x, y, z, qw, qx, qy, qz) = _POSE_FIX.unpack_from(p, 0)
@@ -455,7 +446,7 @@ def _parse_pose(p: bytes) -> dict:
         raise _Bad(DecodeStatus.VALUE, "non-finite number")
     _check_quat(qw, qx, qy, qz, "quaternion")
     if flags & PoseFlag.RAW:
-        _check_quat(*vals[10:14], "raw quaternion")
+        _check_quat(vals[10], vals[11], vals[12], vals[13], "raw quaternion")
     return d
 
 
@@ -464,7 +455,7 @@ _STATUS_STRS = (("units", 15), ("calib_name", 63), ("device", 63), ("state_text"
                 ("version", 31))
 
 
-def _parse_status(p: bytes) -> dict:
+def _parse_status(p: bytes) -> Dict[str, Any]:
     _need(p, 64, "STATUS")
     vals = _STATUS_FIX.unpack_from(p, 0)
     keys = ("state", "level", "nsensors", "calib_id", "records_ok", "records_dropped",
@@ -482,7 +473,7 @@ def _parse_status(p: bytes) -> dict:
     return d
 
 
-def _parse_hello(p: bytes) -> dict:
+def _parse_hello(p: bytes) -> Dict[str, Any]:
     _need(p, 8, "HELLO")
     caps, lease = struct.unpack_from(">II", p, 0)
     version, off = _str8(p, 8, 31, "version")
@@ -490,54 +481,54 @@ def _parse_hello(p: bytes) -> dict:
     return dict(caps=caps, max_lease_ms=lease, version=version, node=node)
 
 
-def _parse_error(p: bytes) -> dict:
+def _parse_error(p: bytes) -> Dict[str, Any]:
     _need(p, 8, "ERROR")
     code, about_type, about_seq = struct.unpack_from(">HHI", p, 0)
     text, _ = _str8(p, 8, 127, "text")
     return dict(code=code, about_type=about_type, about_seq=about_seq, text=text)
 
 
-def _parse_ack(p: bytes) -> dict:
+def _parse_ack(p: bytes) -> Dict[str, Any]:
     _need(p, 8, "ACK")
     about_type, _res, about_seq = struct.unpack_from(">HHI", p, 0)
     return dict(about_type=about_type, about_seq=about_seq)
 
 
-def _parse_subscribe(p: bytes) -> dict:
+def _parse_subscribe(p: bytes) -> Dict[str, Any]:
     _need(p, 32, "SUBSCRIBE")
     lease, opts, nonce = struct.unpack_from(">IIQ", p, 0)
     return dict(lease_ms=lease, options=opts, nonce=nonce)
 
 
-def _parse_challenge(p: bytes) -> dict:
+def _parse_challenge(p: bytes) -> Dict[str, Any]:
     _need(p, 16, "CHALLENGE")
     nonce, ck = struct.unpack_from(">QQ", p, 0)
     return dict(nonce=nonce, cookie=ck)
 
 
-def _parse_confirm(p: bytes) -> dict:
+def _parse_confirm(p: bytes) -> Dict[str, Any]:
     _need(p, 24, "SUBSCRIBE_CONFIRM")
     lease, opts, nonce, ck = struct.unpack_from(">IIQQ", p, 0)
     return dict(lease_ms=lease, options=opts, nonce=nonce, cookie=ck)
 
 
-def _parse_subscribed(p: bytes) -> dict:
+def _parse_subscribed(p: bytes) -> Dict[str, Any]:
     _need(p, 16, "SUBSCRIBED")
     lease, opts, nonce = struct.unpack_from(">IIQ", p, 0)
     return dict(lease_ms=lease, options=opts, nonce=nonce)
 
 
-def _parse_unsubscribe(p: bytes) -> dict:
+def _parse_unsubscribe(p: bytes) -> Dict[str, Any]:
     _need(p, 8, "UNSUBSCRIBE")
     (ck,) = struct.unpack_from(">Q", p, 0)
     return dict(cookie=ck)
 
 
-def _parse_empty(p: bytes) -> dict:
+def _parse_empty(p: bytes) -> Dict[str, Any]:
     return {}
 
 
-def _parse_set_level(p: bytes) -> dict:
+def _parse_set_level(p: bytes) -> Dict[str, Any]:
     _need(p, 4, "SET_LEVEL")
     level = p[0]
     if level > 3:
@@ -639,7 +630,7 @@ def _enc_payload(m: Message) -> bytes:
         try:
             _check_quat(m.qw, m.qx, m.qy, m.qz, "quaternion")
             if flags & PoseFlag.RAW:
-                _check_quat(*vals[10:14], "raw quaternion")
+                _check_quat(vals[10], vals[11], vals[12], vals[13], "raw quaternion")
         except _Bad as e:
             raise ProtocolError(e.status, str(e)) from None
         return out
