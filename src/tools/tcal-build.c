@@ -4,6 +4,7 @@
 #include "io/csv.h"
 #include "io/gridfile.h"
 #include "io/names.h"
+#include "io/report.h"
 #include "trackcal/calib.h"
 
 #include <getopt.h>
@@ -34,11 +35,71 @@ static void usage(FILE *f)
             "      --max-steps N        default step cap of the level-3 inverse\n"
             "      --position spline|affine|trilinear   level-3 position correction\n"
             "      --orientation tricubic|trilinear     level-3 orientation correction\n"
+            "      --models LIST|all    extra correction models, comma-separated: levels, rbf-mq,\n"
+            "                           rbf-tps, poly, lut, curvgrid, baked (default: levels only)\n"
+            "      --poly-degree N      polynomial baseline degree 2..4 (default 3)\n"
+            "      --rbf-shape C        multiquadric c in cells (default: chosen by plane hold-out)\n"
+            "      --lut-refine N       LUT lattice points per cell edge 1..8 (default 2)\n"
+            "      --bake N             baked model lattice N x finer (1..16, default %d; adds baked)\n"
+            "      --select TEST.csv    store the model with the lowest median position error on\n"
+            "                           these test points (tie: p95) as the daemon's default\n"
             "  -q, --quiet              print nothing but errors\n"
             "      --info FILE          describe a blob and exit\n"
             "  -h, --help               this text\n"
             "\n"
-            "Exit status: 0 success, 1 bad input data or I/O error, 2 usage error.\n");
+            "Exit status: 0 success, 1 bad input data or I/O error, 2 usage error.\n",
+            TC_BAKE_DEFAULT);
+}
+
+static int parse_models(const char *arg, unsigned *out)
+{
+    if (strcmp(arg, "all") == 0) {
+        *out = TC_MODELS_ALL;
+        return 0;
+    }
+    char buf[256];
+    snprintf(buf, sizeof buf, "%s", arg);
+    unsigned mask = 0;
+    char *save = NULL;
+    for (char *tok = strtok_r(buf, ",", &save); tok; tok = strtok_r(NULL, ",", &save)) {
+        int m = tc_model_parse(tok);
+        if (m < 0) {
+            fprintf(stderr, "tcal-build: --models: unknown model '%s' (expected all or a comma list of "
+                            "levels, rbf-mq, rbf-tps, poly, lut, curvgrid, baked)\n", tok);
+            return -1;
+        }
+        mask |= TC_MODEL_BIT(m);
+    }
+    if (!mask) {
+        fprintf(stderr, "tcal-build: --models: empty list\n");
+        return -1;
+    }
+    *out = mask & ~TC_MODEL_BIT(TC_MODEL_LEVELS); /* the levels are always built */
+    return 0;
+}
+
+static void print_models(const tc_calib *cal, int w)
+{
+    unsigned models = tc_calib_models(cal);
+    tc_model_info mi;
+    tc_calib_model_info(cal, &mi);
+    printf("%-*s", w, "models");
+    for (int m = TC_MODEL_LEVELS, first = 1; m < TC_MODEL_COUNT; m++)
+        if (models & TC_MODEL_BIT(m)) {
+            printf("%s%s", first ? "" : ", ", tc_model_name(m));
+            first = 0;
+        }
+    printf("\n");
+    if (models & TC_MODEL_BIT(TC_MODEL_RBF_MQ))
+        printf("%-*sc = %.3g cells (plane hold-out rms %.4g), %d centres\n", w, "rbf-mq", mi.rbf_shape,
+               mi.rbf_score, mi.rbf_centres);
+    if (models & TC_MODEL_BIT(TC_MODEL_POLY))
+        printf("%-*sdegree %d, %d terms\n", w, "poly", mi.poly_degree, mi.poly_terms);
+    if (models & TC_MODEL_BIT(TC_MODEL_LUT))
+        printf("%-*s%dx%dx%d lattice\n", w, "lut", mi.lut_dim[0], mi.lut_dim[1], mi.lut_dim[2]);
+    if (models & TC_MODEL_BIT(TC_MODEL_BAKED))
+        printf("%-*s%dx finer: %dx%dx%d vertices, %d tetrahedra\n", w, "baked", mi.bake, mi.bake_dim[0],
+               mi.bake_dim[1], mi.bake_dim[2], mi.bake_tets);
 }
 
 static int parse_enum(const tc_name *table, const char *opt, const char *arg, int *out)
@@ -94,6 +155,10 @@ static int info(const char *path)
     printf("level 3       %s spline, solver %s (cap %d), position %s, orientation %s\n",
            tc_name_of(tc_names_end, o->spline_end), tc_name_of(tc_names_solver, o->solver), o->max_steps,
            tc_name_of(tc_names_pos, o->pos_interp), tc_name_of(tc_names_ori, o->ori_interp));
+    print_models(cal, 14);
+    printf("default       %s%s%s%s\n", tc_model_name(tc_calib_default_model(cal)),
+           tc_calib_select_reason(cal)[0] ? " (selected: " : " (not selected)", tc_calib_select_reason(cal),
+           tc_calib_select_reason(cal)[0] ? ")" : "");
     tc_calib_destroy(cal);
     if (fflush(stdout) != 0 || ferror(stdout)) {
         fprintf(stderr, "tcal-build: write error on standard output\n");
@@ -111,10 +176,13 @@ int main(int argc, char **argv)
         {"solver", required_argument, NULL, 'v'},   {"max-steps", required_argument, NULL, 'm'},
         {"position", required_argument, NULL, 'p'}, {"orientation", required_argument, NULL, 'O'},
         {"quiet", no_argument, NULL, 'q'},          {"info", required_argument, NULL, 'i'},
+        {"models", required_argument, NULL, 'M'},   {"poly-degree", required_argument, NULL, 'D'},
+        {"rbf-shape", required_argument, NULL, 'C'}, {"lut-refine", required_argument, NULL, 'L'},
+        {"bake", required_argument, NULL, 'B'},     {"select", required_argument, NULL, 'T'},
         {"help", no_argument, NULL, 'h'},           {NULL, 0, NULL, 0}};
     tc_build_options opt;
     tc_build_options_default(&opt);
-    const char *output = NULL;
+    const char *output = NULL, *select = NULL;
     int quiet = 0, c;
     long lv;
     double dv;
@@ -142,6 +210,37 @@ int main(int argc, char **argv)
             break;
         case 'p': if (parse_enum(tc_names_pos, "position", optarg, &opt.pos_interp)) return EXIT_USAGE; break;
         case 'O': if (parse_enum(tc_names_ori, "orientation", optarg, &opt.ori_interp)) return EXIT_USAGE; break;
+        case 'M': if (parse_models(optarg, &opt.models)) return EXIT_USAGE; break;
+        case 'D':
+            if (tc_parse_int(optarg, 2, 4, &lv)) {
+                fprintf(stderr, "tcal-build: --poly-degree: expected 2, 3 or 4, got '%s'\n", optarg);
+                return EXIT_USAGE;
+            }
+            opt.poly_degree = (int)lv;
+            break;
+        case 'C':
+            if (tc_parse_double(optarg, &dv) || !(dv > 0 && dv <= 100)) {
+                fprintf(stderr, "tcal-build: --rbf-shape: expected a number in (0, 100], got '%s'\n", optarg);
+                return EXIT_USAGE;
+            }
+            opt.rbf_shape = dv;
+            break;
+        case 'L':
+            if (tc_parse_int(optarg, 1, 8, &lv)) {
+                fprintf(stderr, "tcal-build: --lut-refine: expected an integer 1..8, got '%s'\n", optarg);
+                return EXIT_USAGE;
+            }
+            opt.lut_refine = (int)lv;
+            break;
+        case 'B':
+            if (tc_parse_int(optarg, 1, 16, &lv)) {
+                fprintf(stderr, "tcal-build: --bake: expected an integer 1..16, got '%s'\n", optarg);
+                return EXIT_USAGE;
+            }
+            opt.bake = (int)lv;
+            opt.models |= TC_MODEL_BIT(TC_MODEL_BAKED);
+            break;
+        case 'T': select = optarg; break;
         case 'q': quiet = 1; break;
         case 'i': return info(optarg);
         case 'h': usage(stdout); return 0;
@@ -189,6 +288,36 @@ int main(int argc, char **argv)
         tc_gridfile_fini(&gf);
         return EXIT_DATA;
     }
+    tc_testfile tf;
+    tc_eval ev;
+    int selected = 0;
+    memset(&ev, 0, sizeof ev);
+    if (select) {
+        if (tc_testfile_read(select, &tf, err, sizeof err) != 0) {
+            fprintf(stderr, "tcal-build: %s\n", err);
+            tc_calib_destroy(cal);
+            tc_gridfile_fini(&gf);
+            return EXIT_DATA;
+        }
+        tc_apply_options ao;
+        tc_apply_options_default(cal, &ao);
+        int bad = -1;
+        rc = tc_eval_run(cal, &ao, &tf, &ev, &bad);
+        if (rc != TC_OK) {
+            if (bad >= 0)
+                fprintf(stderr, "tcal-build: %s:%d: sample rejected by the calibration\n", select, tf.line[bad]);
+            else
+                fprintf(stderr, "tcal-build: --select: %s\n", tc_strerror(rc));
+            tc_testfile_fini(&tf);
+            tc_calib_destroy(cal);
+            tc_gridfile_fini(&gf);
+            return EXIT_DATA;
+        }
+        char why[256];
+        tc_eval_reason(&ev, why, sizeof why);
+        tc_calib_select_model(cal, ev.row[ev.rank[0]].model, why);
+        selected = 1;
+    }
     uint32_t id;
     size_t size;
     if (tc_calfile_save(output, cal, &prov, &id, &size, err, sizeof err) != TC_OK) {
@@ -220,7 +349,20 @@ int main(int argc, char **argv)
                 printf("              cell (%d,%d,%d)\n", rep.folded_cells[f][0], rep.folded_cells[f][1],
                        rep.folded_cells[f][2]);
         }
+        print_models(cal, 12);
+        if (selected) {
+            printf("select      %s, %d test points (median position error, tie-break p95):\n", select, ev.npoints);
+            for (int i = 0; i < ev.nranked; i++) {
+                const tc_eval_row *r = &ev.row[ev.rank[i]];
+                printf("              %d. %-9s median %.4f  p95 %.4f\n", i + 1, r->name, r->pos.median, r->pos.p95);
+            }
+            printf("default     %s\n", tc_calib_select_reason(cal));
+        }
         printf("wrote       %s (%zu bytes, id %08x) in %.1f ms\n", output, size, id, ms);
+    }
+    if (selected) {
+        tc_eval_fini(&ev);
+        tc_testfile_fini(&tf);
     }
     tc_calib_destroy(cal);
     tc_gridfile_fini(&gf);

@@ -5,6 +5,7 @@
 #include "io/csv.h"
 #include "io/gridfile.h"
 #include "io/names.h"
+#include "io/report.h"
 #include "trackcal/calib.h"
 
 #include <getopt.h>
@@ -20,6 +21,9 @@ static void usage(FILE *f)
 {
     fprintf(f,
             "usage: tcal-eval CAL.tcal TEST.csv [--json] [--solver newton|simplex] [--max-steps N]\n"
+            "       tcal-eval CAL.tcal TEST.csv --compare [--json] [--report DIR]\n"
+            "       tcal-eval CAL.tcal TEST.csv --dump MODEL\n"
+            "       tcal-eval CAL.tcal --dump-grid\n"
             "\n"
             "Apply levels 1, 2 and 3 to the test points' tracked poses and report the remaining\n"
             "error against their correct poses: position error = length of the vector difference,\n"
@@ -27,6 +31,11 @@ static void usage(FILE *f)
             "standard deviation, median, trimmed mean (5%% off each end), p95, max.\n"
             "\n"
             "  --json             machine-readable output\n"
+            "  --compare          evaluate every model in the calibration, one ranked table\n"
+            "                     (median position error, tie-break p95)\n"
+            "  --report DIR       also write DIR/index.html (self-contained HTML + SVG figures)\n"
+            "  --dump MODEL       print each test point's corrected pose by MODEL (CSV)\n"
+            "  --dump-grid        print the level-1 transform and the grid after level 1 (CSV)\n"
             "  --solver S         level-3 inverse solver (default: the blob's)\n"
             "  --max-steps N      level-3 step cap (default: the blob's)\n"
             "\n"
@@ -58,14 +67,87 @@ static void json_stats(const char *name, const tc_stats *s, int last)
            name, s->mean, s->sd, s->median, s->trimmed, s->p95, s->max, last ? "" : ",");
 }
 
+static void print_compare(const tc_eval *ev, int ori, const char *units)
+{
+    printf("%s error (%s), %d test points, models ranked by median position error (tie: p95)\n",
+           ori ? "Orientation" : "Position", ori ? "degrees" : units, ev->npoints);
+    printf("rank model          mean        sd    median   trimmed       p95       max  fallback\n");
+    int order[TC_EVAL_MAXROWS], no = 0;
+    for (int i = 0; i < ev->nranked; i++)
+        order[no++] = ev->rank[i];
+    for (int i = 0; i < ev->nrows; i++)
+        if (!ev->row[i].is_model)
+            order[no++] = i;
+    for (int i = 0; i < no; i++) {
+        const tc_eval_row *r = &ev->row[order[i]];
+        const tc_stats *s = ori ? &r->ori : &r->pos;
+        char rk[8];
+        snprintf(rk, sizeof rk, r->is_model ? "%d" : "ref", i + 1);
+        printf("%-4s %-9s %9.4f %9.4f %9.4f %9.4f %9.4f %9.4f %9d\n", rk, r->name, s->mean, s->sd, s->median,
+               s->trimmed, s->p95, s->max, r->fallback);
+    }
+    printf("\n");
+}
+
+static void json_compare(const tc_calib *cal, const tc_eval *ev, const char *units)
+{
+    char why[256];
+    tc_eval_reason(ev, why, sizeof why);
+    printf("{\n  \"calibration\": \"%08x\",\n  \"points\": %d,\n  \"units\": \"%s\",\n", tc_calib_id(cal),
+           ev->npoints, units);
+    printf("  \"default_model\": \"%s\",\n", tc_model_name(tc_calib_default_model(cal)));
+    printf("  \"best\": \"%s\",\n", ev->nranked ? ev->row[ev->rank[0]].name : "");
+    printf("  \"models\": [\n");
+    int order[TC_EVAL_MAXROWS], no = 0;
+    for (int i = 0; i < ev->nranked; i++)
+        order[no++] = ev->rank[i];
+    for (int i = 0; i < ev->nrows; i++)
+        if (!ev->row[i].is_model)
+            order[no++] = i;
+    for (int i = 0; i < no; i++) {
+        const tc_eval_row *r = &ev->row[order[i]];
+        printf("    {\n      \"name\": \"%s\",\n      \"rank\": %d,\n      \"fallback\": %d,\n", r->name,
+               r->is_model ? i + 1 : 0, r->fallback);
+        json_stats("position", &r->pos, !ev->has_ori);
+        if (ev->has_ori)
+            json_stats("orientation_deg", &r->ori, 1);
+        printf("    }%s\n", i + 1 < no ? "," : "");
+    }
+    printf("  ]\n}\n");
+}
+
+static int dump_grid(const tc_calib *cal)
+{
+    double R[9];
+    tc_vec3 t;
+    tc_calib_rigid(cal, R, &t, NULL);
+    int dim[3];
+    tc_calib_dims(cal, dim);
+    const tc_vec3 *tr, *err;
+    tc_calib_grid_data(cal, NULL, &tr, &err);
+    printf("# R: %.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", R[0], R[1], R[2], R[3], R[4], R[5], R[6],
+           R[7], R[8]);
+    printf("# t: %.17g,%.17g,%.17g\n# dim: %d,%d,%d\n", t.x, t.y, t.z, dim[0], dim[1], dim[2]);
+    printf("i,j,k,x1,y1,z1,ex,ey,ez\n");
+    for (int v = 0; v < dim[0] * dim[1] * dim[2]; v++)
+        printf("%d,%d,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", v % dim[0], (v / dim[0]) % dim[1],
+               v / (dim[0] * dim[1]), tr[v].x, tr[v].y, tr[v].z, err[v].x, err[v].y, err[v].z);
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     static const struct option longopts[] = {{"json", no_argument, NULL, 'j'},
                                              {"solver", required_argument, NULL, 's'},
                                              {"max-steps", required_argument, NULL, 'm'},
+                                             {"compare", no_argument, NULL, 'c'},
+                                             {"report", required_argument, NULL, 'r'},
+                                             {"dump", required_argument, NULL, 'd'},
+                                             {"dump-grid", no_argument, NULL, 'g'},
                                              {"help", no_argument, NULL, 'h'},
                                              {NULL, 0, NULL, 0}};
-    int json = 0, solver = -1, c;
+    int json = 0, solver = -1, c, compare = 0, dump_model = 0, grid_only = 0;
+    const char *report_dir = NULL;
     long max_steps = 0;
     while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
         switch (c) {
@@ -83,9 +165,34 @@ int main(int argc, char **argv)
                 return EXIT_USAGE;
             }
             break;
+        case 'c': compare = 1; break;
+        case 'r': report_dir = optarg; compare = 1; break;
+        case 'd':
+            dump_model = tc_model_parse(optarg);
+            if (dump_model < 0) {
+                fprintf(stderr, "tcal-eval: --dump: unknown model '%s'\n", optarg);
+                return EXIT_USAGE;
+            }
+            break;
+        case 'g': grid_only = 1; break;
         case 'h': usage(stdout); return 0;
         default: usage(stderr); return EXIT_USAGE;
         }
+    }
+    if (grid_only) {
+        if (optind != argc - 1) {
+            fprintf(stderr, "tcal-eval: --dump-grid: expected CAL.tcal only\n");
+            return EXIT_USAGE;
+        }
+        char gerr[512];
+        tc_calib *gcal;
+        if (tc_calfile_load(argv[optind], &gcal, NULL, gerr, sizeof gerr) != TC_OK) {
+            fprintf(stderr, "tcal-eval: %s\n", gerr);
+            return EXIT_DATA;
+        }
+        dump_grid(gcal);
+        tc_calib_destroy(gcal);
+        return 0;
     }
     if (optind != argc - 2) {
         fprintf(stderr, "tcal-eval: expected CAL.tcal and TEST.csv\n");
@@ -113,6 +220,63 @@ int main(int argc, char **argv)
     }
     if (max_steps)
         ao.max_steps = (int)max_steps;
+    const char *units0 = prov.units[0] ? prov.units : tf.units[0] ? tf.units : "units";
+    if (dump_model) {
+        if (!(tc_calib_models(cal) & TC_MODEL_BIT(dump_model))) {
+            fprintf(stderr, "tcal-eval: --dump: %s has no model %s\n", argv[optind], tc_model_name(dump_model));
+            return EXIT_DATA;
+        }
+        ao.model = dump_model;
+        ao.level = 3;
+        printf("x,y,z,qw,qx,qy,qz,level,region,flags\n");
+        for (int i = 0; i < tf.n; i++) {
+            tc_result r;
+            if (tc_calib_apply(cal, &ao, &tf.tracked[i], &r) != TC_OK) {
+                fprintf(stderr, "tcal-eval: %s:%d: sample rejected by the calibration\n", argv[optind + 1], tf.line[i]);
+                return EXIT_DATA;
+            }
+            printf("%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%d\n", r.pose.p.x, r.pose.p.y, r.pose.p.z,
+                   r.pose.q.w, r.pose.q.x, r.pose.q.y, r.pose.q.z, r.level, r.region, r.flags);
+        }
+        tc_testfile_fini(&tf);
+        tc_calib_destroy(cal);
+        return 0;
+    }
+    if (compare) {
+        tc_eval ev;
+        int bad = -1;
+        int rc = tc_eval_run(cal, &ao, &tf, &ev, &bad);
+        if (rc != TC_OK) {
+            if (bad >= 0)
+                fprintf(stderr, "tcal-eval: %s:%d: sample rejected by the calibration\n", argv[optind + 1], tf.line[bad]);
+            else
+                fprintf(stderr, "tcal-eval: %s\n", tc_strerror(rc));
+            return EXIT_DATA;
+        }
+        int status = 0;
+        if (json) {
+            json_compare(cal, &ev, units0);
+        } else {
+            print_compare(&ev, 0, units0);
+            if (ev.has_ori)
+                print_compare(&ev, 1, units0);
+            char why[256];
+            tc_eval_reason(&ev, why, sizeof why);
+            printf("best: %s\ndefault model in the calibration: %s\n", why, tc_model_name(tc_calib_default_model(cal)));
+        }
+        if (report_dir) {
+            if (tc_report_write(report_dir, cal, argv[optind], &tf, argv[optind + 1], &ev, units0, err, sizeof err) != 0) {
+                fprintf(stderr, "tcal-eval: %s\n", err);
+                status = EXIT_DATA;
+            } else if (!json) {
+                printf("report: %s/index.html\n", report_dir);
+            }
+        }
+        tc_eval_fini(&ev);
+        tc_testfile_fini(&tf);
+        tc_calib_destroy(cal);
+        return status;
+    }
     int n = tf.n;
     double *pe = malloc((size_t)n * sizeof *pe), *oe = malloc((size_t)n * sizeof *oe);
     if (!pe || !oe) {
@@ -121,6 +285,7 @@ int main(int argc, char **argv)
     }
     level_eval ev[NLEVELS];
     memset(ev, 0, sizeof ev);
+    ao.model = TC_MODEL_LEVELS; /* the paper's table, whatever the default model */
     for (int l = 0; l < NLEVELS; l++) {
         ao.level = l + 1;
         for (int i = 0; i < n; i++) {
