@@ -17,7 +17,10 @@ void tcd_control_error(tcw_msg *out, const tcw_msg *req, int code, const char *t
     out->u.error.code = (uint16_t)code;
     out->u.error.about_type = req->type;
     out->u.error.about_seq = req->seq;
-    snprintf(out->u.error.text, sizeof out->u.error.text, "%s", text);
+    /* Long texts are cut to the field on purpose (the wire limit). */
+    size_t n = strnlen(text, sizeof out->u.error.text - 1);
+    memcpy(out->u.error.text, text, n);
+    out->u.error.text[n] = 0;
 }
 
 static void ack_and_status(tcd_daemon *d, const tcw_msg *req, tcd_replies *out)
