@@ -137,6 +137,45 @@ if len(types) != 13 or checked_fields < 300:
 sys.exit(1 if bad else 0)
 PY
 
+# ---- 1b. stream reassembly (a TCP relay of the Unix socket; the socket itself cannot be
+# captured): the vectors' bytes as one stream cut at awkward places, messages in order.
+python3 - "$SRC" "$LUA" "$WORK" <<'PY' || fail "stream reassembly in the dissector"
+import json, os, struct, subprocess, sys
+src, lua, work = sys.argv[1:4]
+vecs = [v for v in json.load(open(os.path.join(src, "proto", "vectors", "messages.json")))["vectors"]
+        if v["encode"]]
+stream = b"".join(bytes.fromhex(v["hex"]) for v in vecs)
+want = [v["messages"][0]["fields"]["type"] for v in vecs]
+
+def tcp(seq, flags, payload=b""):
+    t = struct.pack(">HHIIBBHHH", 45000, 46000, seq, 1, 5 << 4, flags, 65535, 0, 0) + payload
+    ip = struct.pack(">BBHHHBBH4s4s", 0x45, 0, 20 + len(t), 0, 0, 64, 6, 0, b"\x7f\0\0\x01", b"\x7f\0\0\x01")
+    return ip + t
+
+pkts = [tcp(999, 0x02)]  # SYN
+cuts = [0, 3, 11, 50, 51, 300, 777, 778, 1500, len(stream)]
+seq = 1000
+for a, b in zip(cuts, cuts[1:]):
+    pkts.append(tcp(seq, 0x18, stream[a:b]))  # PSH|ACK
+    seq += b - a
+pcap = os.path.join(work, "stream.pcap")
+with open(pcap, "wb") as f:
+    f.write(struct.pack("<IHHiIII", 0xA1B2C3D4, 2, 4, 0, 0, 65535, 101))
+    for i, p in enumerate(pkts):
+        f.write(struct.pack("<IIII", i, 0, len(p), len(p)) + p)
+r = subprocess.run(["tshark", "-r", pcap, "-X", "lua_script:" + lua, "-o", "trackcal.tcp_port:46000",
+                    "-T", "fields", "-E", "aggregator=,", "-e", "trackcal.type", "-e", "trackcal.seq"],
+                   capture_output=True, text=True)
+got, seqs = [], []
+for line in r.stdout.splitlines():
+    t, s = (line.split("\t") + [""])[:2]
+    got += [int(x, 0) for x in t.split(",") if x]
+    seqs += [int(x) for x in s.split(",") if x]
+wseq = [v["messages"][0]["fields"]["seq"] for v in vecs]
+print("stream: %d messages in %d segments, %d dissected" % (len(want), len(cuts) - 1, len(got)))
+sys.exit(0 if (got, seqs) == (want, wseq) else "got types %s seqs %s, wanted %s %s" % (got, seqs, want, wseq))
+PY
+
 # ---- 2. a real session on loopback
 PORT=$($PY free-port)
 start_daemon --device sim:clean,sensors=2,rate=100 --unix none --udp "127.0.0.1:$PORT"
