@@ -30,7 +30,7 @@ echo "$(tshark --version | head -n 1)"
 # As root, Wireshark only runs Lua scripts if init.lua allows it (Debian sets
 # run_user_scripts_when_superuser = true); make sure the dissector really loaded.
 tshark -G protocols -X "lua_script:$LUA" 2>"$WORK/lua.err" | grep -q "	trackcal$" ||
-    fail "dissector not loaded by tshark: $(cat "$WORK/lua.err")"
+    fail "dissector not loaded by tshark (as root, init.lua needs enable_lua = true and run_user_scripts_when_superuser = true): $(cat "$WORK/lua.err")"
 
 # ---- 1. the vectors
 python3 - "$SRC" "$LUA" "$WORK" <<'PY' || fail "vectors through the dissector"

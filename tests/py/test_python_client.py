@@ -570,3 +570,28 @@ def test_udp_backs_off_after_error_full():
         cl.close()
     finally:
         fd.close()
+
+
+def test_multicast_receive_only():
+    if not BIN:
+        pytest.fail("TCAL_BIN not set")
+    if subprocess.run(["ip", "route", "get", "239.255.42.7"], capture_output=True).returncode != 0:
+        pytest.skip("no route for 224.0.0.0/4 on this machine")
+    port = free_udp_port()
+    tmp = tempfile.mkdtemp(prefix="tcal-pymc.")
+    conf = os.path.join(tmp, "mc.conf")
+    with open(conf, "w") as f:
+        f.write("[unix]\nsocket = none\n[udp]\nlisten = none\nmulticast = 239.255.42.7:%d\n" % port)
+    proc = subprocess.Popen([os.path.join(BIN, "trackcald"), "--config", conf, "--device",
+                             "sim:clean,sensors=2,rate=100"], stderr=subprocess.DEVNULL)
+    try:
+        with trackcal.join_multicast("239.255.42.7", port) as cl:
+            poses = list(cl.poses(timeout=3.0, count=100))
+            with pytest.raises(ValueError):
+                cl.get_status()
+        check_pose_stream(poses)
+        assert cl.stats.lost == 0
+    finally:
+        proc.terminate()
+        proc.wait(5)
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -17,8 +17,8 @@ from typing import Deque, Iterator, Optional, Tuple, TypeVar, Union
 
 from . import protocol as P
 
-__all__ = ["Client", "UnixClient", "UdpClient", "ClientStats", "DaemonError",
-           "ConnectionClosed", "connect_unix", "subscribe_udp", "UdpState"]
+__all__ = ["Client", "UnixClient", "UdpClient", "MulticastClient", "ClientStats", "DaemonError",
+           "ConnectionClosed", "connect_unix", "subscribe_udp", "join_multicast", "UdpState"]
 
 RESEND_S = 0.5       # SUBSCRIBE / CONFIRM resend while unanswered
 BACKOFF_S = 2.0      # after ERROR full / not-allowed
@@ -523,6 +523,50 @@ class UdpClient(Client):
         super().close()
 
 
+class MulticastClient(Client):
+    """Member of the daemon's IPv4 multicast group (PROTOCOL.md 4.3): receive only.
+
+    No handshake, lease or control. Anyone on the network can send to a group, so what
+    arrives is unauthenticated.
+    """
+
+    def __init__(self, group: str, port: int = P.DEFAULT_MCAST_PORT, iface: Optional[str] = None):
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind((group, port))  # the group address: no unicast traffic to this port
+            mreq = socket.inet_aton(group) + socket.inet_aton(iface or "0.0.0.0")
+            sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP, mreq)
+        except OSError:
+            sock.close()
+            raise
+        sock.setblocking(False)
+        super().__init__(sock)
+        self.group, self.port = group, port
+
+    def _send(self, data: bytes) -> None:
+        raise ValueError("a multicast client is receive-only (no control)")
+
+    def _read_available(self) -> None:
+        while True:
+            try:
+                data = self._sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            for r in P.iter_datagram(data):
+                if not r.ok:
+                    if r.consumed:
+                        self.stats.skipped += 1
+                    continue
+                m = r.message
+                assert m is not None
+                if isinstance(m, (P.Pose, P.Status)):
+                    self._count_seq(m.seq)
+                    self._deliver(m)
+                else:
+                    self.stats.skipped += 1  # only POSE and STATUS are sent to a group
+
+
 def connect_unix(path: str, timeout: Optional[float] = 5.0, raw: Optional[bool] = None) -> UnixClient:
     """Connect to trackcald's Unix socket and wait (up to ``timeout`` s) for its HELLO.
 
@@ -540,3 +584,10 @@ def subscribe_udp(host: str, port: int = P.DEFAULT_PORT, lease_ms: int = 0, raw:
     every POSE; ``status`` asks for a STATUS every second.
     """
     return UdpClient(host, port, lease_ms=lease_ms, raw=raw, status=status, timeout=timeout)
+
+
+def join_multicast(group: str, port: int = P.DEFAULT_MCAST_PORT,
+                   iface: Optional[str] = None) -> MulticastClient:
+    """Join trackcald's multicast group (``[udp] multicast = GROUP:PORT``) on the interface with
+    address ``iface`` (None = the kernel's choice). Receive only; unauthenticated."""
+    return MulticastClient(group, port, iface)

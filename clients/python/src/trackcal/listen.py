@@ -3,6 +3,7 @@
     python -m trackcal.listen --unix /run/trackcald/trackcald.sock --count 10
     python -m trackcal.listen --udp 127.0.0.1:3884 --csv --raw --count 100
     python -m trackcal.listen --unix S --set-level 2
+    python -m trackcal.listen --multicast 239.255.42.1:3885 --count 10
 
 CSV columns are those of ``tcal-listen --csv``; numbers are printed so that they read back
 to the same binary64 value. Exit status: 0 success, 1 connection / protocol error or
@@ -15,7 +16,8 @@ import sys
 from typing import List, Optional, Sequence, TextIO, Tuple
 
 from . import protocol as P
-from .client import Client, ConnectionClosed, DaemonError, connect_unix, subscribe_udp
+from .client import (Client, ConnectionClosed, DaemonError, connect_unix, join_multicast,
+                     subscribe_udp)
 
 CSV_COLUMNS = ["sensor", "frame", "t_device", "t_mono_ns", "t_real_ns", "x", "y", "z",
                "qw", "qx", "qy", "qz", "level", "region", "flags"]
@@ -41,7 +43,7 @@ def csv_row(p: P.Pose, raw: bool) -> str:
     return ",".join(str(v) for v in vals)
 
 
-def _parse_hostport(s: str) -> Tuple[str, int]:
+def _parse_hostport(s: str, default_port: int = P.DEFAULT_PORT) -> Tuple[str, int]:
     if s.startswith("["):
         host, _, rest = s[1:].partition("]")
         port = rest[1:] if rest.startswith(":") else ""
@@ -51,7 +53,10 @@ def _parse_hostport(s: str) -> Tuple[str, int]:
         host, port = s, ""
     if not host:
         raise ValueError("empty host")
-    return host, int(port) if port else P.DEFAULT_PORT
+    p = int(port) if port else default_port
+    if not 0 < p < 65536:
+        raise ValueError("port out of range")
+    return host, p
 
 
 def _print_status(st: P.Status, out: TextIO) -> None:
@@ -68,6 +73,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--unix", metavar="PATH", help="the daemon's Unix socket")
     src.add_argument("--udp", metavar="HOST[:PORT]", help="subscribe over UDP (default port 3884)")
+    src.add_argument("--multicast", metavar="GROUP[:PORT]",
+                     help="join the daemon's multicast group (default port 3885)")
     ap.add_argument("--csv", action="store_true", help="one CSV row per pose (header first)")
     ap.add_argument("--raw", action="store_true", help="ask for the raw pose too")
     ap.add_argument("--count", type=int, default=0, help="exit after N poses")
@@ -86,13 +93,21 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         if args.unix:
             cl = connect_unix(args.unix, timeout=wait, raw=True if args.raw else None)
-        else:
+        elif args.udp:
             try:
                 host, port = _parse_hostport(args.udp)
             except ValueError:
                 print("trackcal.listen: bad --udp HOST[:PORT]: %r" % args.udp, file=sys.stderr)
                 return 2
             cl = subscribe_udp(host, port, lease_ms=args.lease, raw=args.raw, timeout=wait)
+        elif args.multicast:
+            try:
+                group, port = _parse_hostport(args.multicast, P.DEFAULT_MCAST_PORT)
+            except ValueError:
+                print("trackcal.listen: bad --multicast GROUP[:PORT]: %r" % args.multicast,
+                      file=sys.stderr)
+                return 2
+            cl = join_multicast(group, port)
     except (OSError, TimeoutError, DaemonError, ConnectionClosed) as e:
         print("trackcal.listen: %s" % e, file=sys.stderr)
         return 1
@@ -130,7 +145,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         except DaemonError as e:
             print("trackcal.listen: %s" % e, file=sys.stderr)
             return 1
-        except (TimeoutError, ConnectionClosed, OSError) as e:
+        except (TimeoutError, ConnectionClosed, OSError, ValueError) as e:
             print("trackcal.listen: %s" % e, file=sys.stderr)
             return 1
 
