@@ -518,12 +518,13 @@ def test_udp_handshake_gaps_renewal_and_bad_version_with_a_fake_daemon():
         assert (conf.cookie, conf.nonce, conf.lease_ms) == (222, sub.nonce, 1500)
         assert cl.state == trackcal.UdpState.CONFIRMING
         # SUBSCRIBED + two poses with a seq gap of one, an unknown type and a v2 message.
+        # Skipped messages use up sequence numbers too: they must not count as lost.
         pose = P.Pose(frame=9, sensor=1, x=1.5, flags=P.PoseFlag.FRAME_END)
-        unknown = struct.pack(">IHBBI", 14, 0x7777, 1, 0, 0) + b"hi"
-        v2 = struct.pack(">IHBBI", 12, 0x0302, 2, 0, 0)
+        unknown = struct.pack(">IHBBI", 14, 0x7777, 1, 0, 3) + b"hi"
+        v2 = struct.pack(">IHBBI", 12, 0x0302, 2, 0, 4)
         fd.seq = 0
         fd.send(P.Subscribed(lease_ms=1500, options=3, nonce=sub.nonce), pose, unknown, v2)
-        fd.seq += 1  # lose one message
+        fd.seq = 5  # seq 5 is lost
         fd.send(P.Pose(frame=10, sensor=1, y=-2.0, flags=P.PoseFlag.FRAME_END))
         got = [cl.next_message(1.0) for _ in range(3)]
         assert isinstance(got[0], P.Subscribed) and cl.state == trackcal.UdpState.SUBSCRIBED
@@ -595,3 +596,48 @@ def test_multicast_receive_only():
         proc.terminate()
         proc.wait(5)
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def fake_unix_daemon(tmp_path, script):
+    """A Unix socket server that sends `script` (bytes, in chunks) to its first client."""
+    import threading
+    path = str(tmp_path / "fake.sock")
+    srv = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    srv.bind(path)
+    srv.listen(1)
+
+    def run():
+        conn, _ = srv.accept()
+        for chunk in script:
+            conn.sendall(chunk)
+            time.sleep(0.02)
+        time.sleep(0.2)
+        conn.close()
+        srv.close()
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return path, t
+
+
+def test_unix_refused_with_error_full(tmp_path):
+    err = P.encode(P.Error(code=P.ErrorCode.FULL, text="too many clients"), 1)
+    path, t = fake_unix_daemon(tmp_path, [err])
+    with pytest.raises(trackcal.DaemonError) as ei:
+        trackcal.connect_unix(path, timeout=2.0)
+    assert ei.value.error.code_name == "full"
+    t.join(2)
+
+
+def test_unix_stream_split_anywhere_then_corrupt(tmp_path):
+    hello = P.encode(P.Hello(caps=3, max_lease_ms=10000, version="fake 1", node="n"), 1)
+    poses = b"".join(P.encode(P.Pose(frame=f, sensor=1, x=float(f)), 2 + f) for f in range(5))
+    blob = hello + poses
+    chunks = [blob[:5], blob[5:50], blob[50:51], blob[51:]] + [b"\x00\x00\x00\x03rest"]
+    path, t = fake_unix_daemon(tmp_path, chunks)
+    with trackcal.connect_unix(path, timeout=2.0) as cl:
+        assert cl.hello.version == "fake 1" and cl.hello.node == "n"
+        got = list(cl.poses(timeout=2.0, count=5))
+        assert [(p.frame, p.x) for p in got] == [(f, float(f)) for f in range(5)]
+        with pytest.raises(trackcal.ConnectionClosed):  # length 3: the stream cannot resync
+            cl.next_message(2.0)
+    t.join(2)

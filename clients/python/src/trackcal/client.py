@@ -62,6 +62,8 @@ class ClientStats:
 _C = TypeVar("_C", bound="Client")
 
 Deliverable = Union[P.Pose, P.Status, P.Hello, P.Error, P.Ack, P.Subscribed]
+_DELIVERABLE = (P.Pose, P.Status, P.Hello, P.Error, P.Ack, P.Subscribed)
+_READS_PER_POLL = 64  # bound the work of one poll so a fast sender cannot starve the caller
 
 
 class Client:
@@ -192,7 +194,9 @@ class Client:
         Other messages (poses) stay queued for the caller, in order.
         """
         deadline = time.monotonic() + timeout
-        held: Deque[Deliverable] = collections.deque()
+        # What was queued before the request cannot be its answer (STATUS has no about_seq).
+        held: Deque[Deliverable] = collections.deque(self._queue)
+        self._queue.clear()
         ack: Optional[P.Ack] = None
         try:
             while True:
@@ -307,7 +311,7 @@ class UnixClient(Client):
             if not self._queue:
                 raise ConnectionClosed("trackcald closed the connection")
             return
-        while True:
+        for _ in range(_READS_PER_POLL):
             try:
                 data = self._sock.recv(65536)
             except (BlockingIOError, InterruptedError):
@@ -322,10 +326,10 @@ class UnixClient(Client):
             for r in self._stream:
                 if r.seq is not None:
                     self._count_seq(r.seq)
-                if r.ok:
-                    self._deliver(r.message)  # type: ignore[arg-type]
+                if r.ok and isinstance(r.message, _DELIVERABLE):
+                    self._deliver(r.message)
                 else:
-                    self.stats.skipped += 1
+                    self.stats.skipped += 1  # invalid, unknown, or a client->daemon type
         except P.ProtocolError as e:
             self._eof = True
             self._stream = P.StreamDecoder()
@@ -437,7 +441,7 @@ class UdpClient(Client):
                 self._next_send = now + RESEND_S
 
     def _read_available(self) -> None:
-        while True:
+        for _ in range(_READS_PER_POLL):
             try:
                 data = self._sock.recv(65536)
             except (BlockingIOError, InterruptedError):
@@ -451,6 +455,8 @@ class UdpClient(Client):
             if not r.ok:
                 if r.consumed:
                     self.stats.skipped += 1
+                    if self.state == UdpState.SUBSCRIBED and r.seq is not None:
+                        self._count_seq(r.seq)  # a skipped message is not a lost one
                 continue
             m = r.message
             assert m is not None  # r.ok
@@ -471,7 +477,7 @@ class UdpClient(Client):
                     self._next_send = self._now() + BACKOFF_S
                 elif m.code == P.ErrorCode.NOT_SUBSCRIBED and self.state == UdpState.SUBSCRIBED:
                     self._send_subscribe()
-            elif not isinstance(m, (P.Pose, P.Status, P.Ack, P.Hello)):
+            elif not isinstance(m, _DELIVERABLE):
                 self.stats.skipped += 1  # client->daemon types have no business here
                 continue
             self._deliver(m)
@@ -548,7 +554,7 @@ class MulticastClient(Client):
         raise ValueError("a multicast client is receive-only (no control)")
 
     def _read_available(self) -> None:
-        while True:
+        for _ in range(_READS_PER_POLL):
             try:
                 data = self._sock.recv(65536)
             except (BlockingIOError, InterruptedError):
