@@ -2,10 +2,12 @@
 # tcal-acquire end to end: tcal-sim serve (Flock of Birds emulator, low-warp scene) -> trackcald
 # (raw stream) -> tcal-acquire, with tests/e2e/acquire_person.py moving the emulator's true
 # sensor pose like the person at the apparatus.
-#  1. a 7x5x3 grid in batch mode (one 'redo'), q_correct by the two-rotation procedure
-#     (--auto), tcal-build, tcal-eval; level-3 median position error compared with the same
-#     pipeline on `tcal-sim grid` grids of the same scene (mean over 5 seeds): within 10 %;
-#     compare (Table 1) between the acquired and a simulated grid; test points (--auto).
+#  1. a 7x5x3 grid in batch mode (one 'redo'); q_correct by the two-rotation procedure (--auto,
+#     90-degree turns: the scene's per-placement jitter enters q_correct amplified by about
+#     1/(2 sin(angle/2)), 0.3-0.4 deg with 30-degree turns); tcal-build, tcal-eval; level-3
+#     median position error against the same pipeline on `tcal-sim grid` grids of the same
+#     scene (mean over 5 seeds; one seed alone varies by +-7 %): within 10 %; compare (Table 1)
+#     between the acquired and a simulated grid; test points (--auto), killed and resumed once.
 #  2. kill test: SIGKILL tcal-acquire at random moments, --resume each time (once with a torn
 #     last line added), the final grid has every point and every line accepted before a kill,
 #     byte for byte.
@@ -47,7 +49,7 @@ grep -q '^REDO$' "$WORK/grid.log" || fail "redo not seen"
 echo "grid 7x5x3 acquired in $(python3 -c "print('%.1f' % ($t1 - $t0))") s"
 
 "$BIN/tcal-build" "$WORK/acq.csv" -o "$WORK/acq1.tcal" >/dev/null 2>"$WORK/build1.err" || fail "tcal-build: $(cat "$WORK/build1.err")"
-out=$(person --seed 12 --rot-deg 30 -- "$ACQ" qcorrect --unix "$SOCK" --axis-a 1,0,0 --axis-b 0,1,0 \
+out=$(person --seed 12 --rot-deg 90 -- "$ACQ" qcorrect --unix "$SOCK" --axis-a 1,0,0 --axis-b 0,1,0 \
     --calibration "$WORK/acq1.tcal" --into "$WORK/acq.csv" $STILL --auto) || fail "qcorrect: $out"
 qc=$(jget "$out" 'd["qcorrect"]')
 [ "$qc" != None ] || fail "no QCORRECT line: $out"
@@ -58,7 +60,7 @@ a = [float(x) for x in sys.argv[1].split(',')]; b = [float(x) for x in sys.argv[
 n = math.sqrt(sum(x * x for x in b)); d = abs(sum(x * y / n for x, y in zip(a, b)))
 print('%.3f' % math.degrees(2 * math.acos(min(1.0, d))))" "$qc" "$qtrue")
 echo "q_correct measured $qc, scene $qtrue: $qerr deg apart"
-python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) < 1.0 else 1)" "$qerr" || fail "q_correct off by $qerr deg"
+python3 -c "import sys; sys.exit(0 if float(sys.argv[1]) < 0.5 else 1)" "$qerr" || fail "q_correct off by $qerr deg"
 grep -q "^# q_correct: $qc\$" "$WORK/acq.csv" || fail "q_correct not written into the grid"
 "$BIN/tcal-build" "$WORK/acq.csv" -o "$WORK/acq.tcal" >/dev/null 2>"$WORK/build.err" || fail "tcal-build: $(cat "$WORK/build.err")"
 
@@ -132,7 +134,7 @@ resume=""
 final_exit=""
 while [ $runs -lt 12 ]; do
     runs=$((runs + 1))
-    delay=$(python3 -c "import random; print('%.2f' % random.uniform(0.4, 2.0))")
+    delay=$(python3 -c "import random; print('%.2f' % random.uniform(0.3, 1.0))")
     [ $runs -ge 6 ] && delay=0   # enough kills: let it finish
     out=$(person --seed $((100 + runs)) --kill-after "$delay" -- "$ACQ" grid --unix "$SOCK" $KARGS $resume) \
         || fail "kill run $runs: $out"
@@ -158,7 +160,7 @@ while [ $runs -lt 12 ]; do
 done
 [ "$final_exit" = 0 ] || fail "kill test: the last run did not complete ($out)"
 kills=$(ls "$WORK"/snap* 2>/dev/null | wc -l)
-[ "$kills" -ge 2 ] || fail "only $kills kills happened"
+[ "$kills" -ge 3 ] || fail "only $kills kills happened"
 [ ! -e "$KG.partial" ] || fail "journal left after completion"
 [ "$(grep -c '^[0-9]' "$KG")" = 24 ] || fail "kill test grid does not have 24 rows"
 "$BIN/tcal-build" "$KG" -o "$WORK/kill.tcal" >/dev/null 2>&1 || fail "tcal-build rejects the resumed grid"
