@@ -7,6 +7,7 @@
  *   startup/                   the device's replies during those start-ups
  *   proto/                     every message type from tcw_encode, single and batched
  *   scene/                     the bundled scene texts
+ *   vrpn/                      a VRPN session (cookie, descriptions, Pos_Quat, text) and lobs
  * Each file starts with the harness's header bytes (see each fuzz_<name>.c).
  * Usage: gen_corpus OUTDIR   (tests/fuzz/gen-corpus runs it; the text corpora come
  * from the tools and etc/ there).
@@ -17,6 +18,11 @@
 #include "sim/devemu_fastrak.h"
 #include "sim/devemu_flock.h"
 #include "trackcal/proto.h"
+
+#if __has_include("proto/vrpn_wire.h")
+#include "proto/vrpn_wire.h"
+#define HAVE_VRPN_WIRE 1
+#endif
 
 #include <math.h>
 #include <stdio.h>
@@ -356,6 +362,31 @@ static void gen_scenes(void)
     }
 }
 
+static void gen_vrpn(void)
+{
+#ifdef HAVE_VRPN_WIRE
+    static uint8_t s[4096];
+    size_t n = VRW_COOKIE_LEN, k = 0;
+    vrw_cookie_write(s);
+    if (vrw_encode_description(s + n, sizeof s - n, VRW_SENDER_DESCRIPTION, 0, "Tracker0", 1, 2, &k) == VRW_OK)
+        n += k;
+    if (vrw_encode_description(s + n, sizeof s - n, VRW_TYPE_DESCRIPTION, 0, VRW_TYPE_POS_QUAT, 1, 2, &k) == VRW_OK)
+        n += k;
+    if (vrw_encode_description(s + n, sizeof s - n, VRW_TYPE_DESCRIPTION, 1, VRW_TYPE_PING, 1, 2, &k) == VRW_OK)
+        n += k;
+    if (vrw_encode_udp_description(s + n, sizeof s - n, "127.0.0.1", 40000, 1, 3, &k) == VRW_OK)
+        n += k;
+    vrw_pos_quat pq = {1, {0.1, -0.2, 0.3}, {0, 0, 0.7071067811865476, 0.7071067811865476}};
+    if (vrw_encode_pos_quat(s + n, sizeof s - n, 0, 0, 5, 6, 7, &pq, &k) == VRW_OK)
+        n += k;
+    if (vrw_encode_text(s + n, sizeof s - n, 0, 2, 5, 6, VRW_TEXT_WARNING, "calibration reloaded", &k) == VRW_OK)
+        n += k;
+    put("vrpn", "session", (const uint8_t *)"", 0, s, n);
+    put("vrpn", "lob", (const uint8_t *)"", 0, (const uint8_t *)"127.0.0.1 40001", 16);
+    put("vrpn", "lob-hostname", (const uint8_t *)"", 0, (const uint8_t *)"tracker.lab 3883\0junk", 21);
+#endif
+}
+
 int main(int argc, char **argv)
 {
     if (argc != 2) {
@@ -368,5 +399,6 @@ int main(int argc, char **argv)
     gen_fastrak();
     gen_proto();
     gen_scenes();
+    gen_vrpn();
     return 0;
 }
