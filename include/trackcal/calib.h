@@ -188,6 +188,7 @@ const char *tc_calib_select_reason(const tc_calib *calib); /* "" if never select
 /* Parameters the build chose, for reports. */
 typedef struct {
     double rbf_shape;        /* multiquadric c, cells */
+    double rbf_scale;        /* the cell: RBF distances are divided by it */
     double rbf_score;        /* its plane hold-out RMS error vector residual */
     int rbf_centres;         /* kernel evaluations per sample */
     int poly_degree, poly_terms;

@@ -718,6 +718,7 @@ void tc_calib_model_info(const tc_calib *c, tc_model_info *o)
     o->rbf_shape = c->rbf[TC_RBF_MQ].shape;
     o->rbf_score = c->rbf[TC_RBF_MQ].score;
     o->rbf_centres = c->npts;
+    o->rbf_scale = c->cell;
     o->poly_degree = c->poly.degree;
     o->poly_terms = c->poly.nterms;
     memcpy(o->lut_dim, c->lut.dim, sizeof o->lut_dim);

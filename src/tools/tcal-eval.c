@@ -128,6 +128,10 @@ static int dump_grid(const tc_calib *cal)
     printf("# R: %.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", R[0], R[1], R[2], R[3], R[4], R[5], R[6],
            R[7], R[8]);
     printf("# t: %.17g,%.17g,%.17g\n# dim: %d,%d,%d\n", t.x, t.y, t.z, dim[0], dim[1], dim[2]);
+    tc_model_info mi;
+    tc_calib_model_info(cal, &mi);
+    /* the RBF length unit (mean x/y cell edge after level 1) and the multiquadric c in it */
+    printf("# rbf_scale: %.17g\n# rbf_shape: %.17g\n", mi.rbf_scale, mi.rbf_shape);
     printf("i,j,k,x1,y1,z1,ex,ey,ez\n");
     for (int v = 0; v < dim[0] * dim[1] * dim[2]; v++)
         printf("%d,%d,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g\n", v % dim[0], (v / dim[0]) % dim[1],
