@@ -8,6 +8,7 @@
  *   proto/                     every message type from tcw_encode, single and batched
  *   scene/                     the bundled scene texts
  *   vrpn/                      a VRPN session (cookie, descriptions, Pos_Quat, text) and lobs
+ *   igtl/                      OpenIGTLink TRANSFORM messages, and one of another type
  * Each file starts with the harness's header bytes (see each fuzz_<name>.c).
  * Usage: gen_corpus OUTDIR   (tests/fuzz/gen-corpus runs it; the text corpora come
  * from the tools and etc/ there).
@@ -19,6 +20,10 @@
 #include "sim/devemu_flock.h"
 #include "trackcal/proto.h"
 
+#if __has_include("proto/igtl_wire.h")
+#include "proto/igtl_wire.h"
+#define HAVE_IGTL_WIRE 1
+#endif
 #if __has_include("proto/vrpn_wire.h")
 #include "proto/vrpn_wire.h"
 #define HAVE_VRPN_WIRE 1
@@ -387,6 +392,31 @@ static void gen_vrpn(void)
 #endif
 }
 
+static void gen_igtl(void)
+{
+#ifdef HAVE_IGTL_WIRE
+    static uint8_t s[4096];
+    size_t n = 0, k = 0;
+    const float m[12] = {1, 0, 0, 0, 0, -1, 0, 1, 0, 10.5f, -2.25f, 100};
+    if (igw_transform_encode(s, sizeof s, "Tracker0", igw_timestamp(1700000000123456789), m, &k) == IGW_OK)
+        n += k;
+    put("igtl", "transform", (const uint8_t *)"", 0, s, n);
+    const float m2[12] = {0, 1, 0, -1, 0, 0, 0, 0, 1, 1, 2, 3};
+    if (igw_transform_encode(s + n, sizeof s - n, "Sensor1", igw_timestamp(5), m2, &k) == IGW_OK)
+        n += k;
+    /* A message type we do not read, then a TRANSFORM: a reader skips by body size. */
+    static const uint8_t body[] = "free text body";
+    uint8_t other[IGW_HEADER_LEN + sizeof body];
+    if (igw_header_encode(other, sizeof other, "STRING", "Console", 0, sizeof body,
+                          igw_crc64(body, sizeof body, 0)) == IGW_OK) {
+        memcpy(other + IGW_HEADER_LEN, body, sizeof body);
+        memcpy(s + n, other, sizeof other);
+        n += sizeof other;
+    }
+    put("igtl", "stream", (const uint8_t *)"", 0, s, n);
+#endif
+}
+
 int main(int argc, char **argv)
 {
     if (argc != 2) {
@@ -400,5 +430,6 @@ int main(int argc, char **argv)
     gen_proto();
     gen_scenes();
     gen_vrpn();
+    gen_igtl();
     return 0;
 }
