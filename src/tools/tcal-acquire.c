@@ -119,14 +119,28 @@ static int parse_pos_double(const char *s, double lo, double hi, double *out)
     return tc_parse_double(s, out) == 0 && *out >= lo && *out <= hi ? 0 : -1;
 }
 
+/* HOST[:PORT], [V6ADDR]:PORT, or a bare IPv6 address. */
 static int parse_hostport(const char *arg, char *host, size_t hostcap, uint16_t *port)
 {
     *port = TCW_DEFAULT_PORT;
-    const char *colon = strrchr(arg, ':');
-    size_t hlen = colon ? (size_t)(colon - arg) : strlen(arg);
+    const char *colon, *start = arg;
+    size_t hlen;
+    if (arg[0] == '[') {
+        const char *end = strchr(arg, ']');
+        if (!end || (end[1] && end[1] != ':'))
+            return -1;
+        start = arg + 1;
+        hlen = (size_t)(end - start);
+        colon = end[1] ? end + 1 : NULL;
+    } else {
+        colon = strrchr(arg, ':');
+        if (colon && strchr(arg, ':') != colon)
+            colon = NULL; /* several colons: an IPv6 address without a port */
+        hlen = colon ? (size_t)(colon - arg) : strlen(arg);
+    }
     if (hlen == 0 || hlen >= hostcap)
         return -1;
-    memcpy(host, arg, hlen);
+    memcpy(host, start, hlen);
     host[hlen] = 0;
     if (colon) {
         long p;
@@ -230,7 +244,7 @@ static int session_open(session *s)
         return -1;
     }
     snprintf(s->units, sizeof s->units, "in");
-    s->stdin_open = !s->auto_mode || !isatty(STDIN_FILENO);
+    s->stdin_open = 1;
     s->t_start_ns = mono_ns();
     return 0;
 }
@@ -363,6 +377,29 @@ static int next_pose(session *s, tc_pose *out, int timeout_ms)
     }
 }
 
+/* Before any file is created: the daemon streams our sensor (and its STATUS gave the units,
+ * which the daemon sends first on a stream). */
+static int wait_first_pose(session *s)
+{
+    int64_t until = mono_ns() + (int64_t)(s->timeout_s * 1e9);
+    int stdin_open = s->stdin_open;
+    s->stdin_open = 0; /* commands wait: next_pose would return at once for them */
+    while (mono_ns() < until && !g_stop) {
+        tc_pose p;
+        int rc = next_pose(s, &p, 100);
+        if (rc != 0) {
+            s->stdin_open = stdin_open;
+            return rc < 0 ? -1 : 0;
+        }
+    }
+    s->stdin_open = stdin_open;
+    int st = tcc_state(s->cl);
+    fprintf(stderr, "%s: no pose%s from the daemon in %g s%s\n", g_cmd,
+            s->sensor >= 0 ? " of the sensor" : "", s->timeout_s,
+            st == TCC_SUBSCRIBING || st == TCC_CONFIRMING ? " (the UDP subscription was not answered)" : "");
+    return -1;
+}
+
 static double angle_deg(tc_quat a, tc_quat b) { return tc_q_angle_between(a, b) / DEG; }
 
 static void fmt_duration(double sec, char *buf, size_t cap)
@@ -407,7 +444,13 @@ static int measure(session *s, tc_avg_result *out)
         int64_t now = mono_ns();
         if (rc == 0) {
             if (s->timeout_s > 0 && (double)(now - last_data) * 1e-9 > s->timeout_s) {
-                fprintf(stderr, "%s: no pose of sensor %d for %g s\n", g_cmd, s->sensor, s->timeout_s);
+                int st = tcc_state(s->cl);
+                if (s->sensor < 0)
+                    fprintf(stderr, "%s: no pose from the daemon for %g s%s\n", g_cmd, s->timeout_s,
+                            st == TCC_SUBSCRIBING || st == TCC_CONFIRMING
+                                ? " (the UDP subscription was not answered)" : "");
+                else
+                    fprintf(stderr, "%s: no pose of sensor %d for %g s\n", g_cmd, s->sensor, s->timeout_s);
                 return MEAS_ERROR;
             }
             continue;
@@ -641,12 +684,8 @@ static int run_grid(session *s, const grid_opts *o)
     }
     if (session_open(s) != 0)
         goto out;
-    /* Let the STATUS (units) arrive before the header is written. */
-    for (int t = 0; t < 20 && !s->have_status; t++) {
-        tc_pose p;
-        if (next_pose(s, &p, 50) < 0)
-            goto out;
-    }
+    if (wait_first_pose(s) != 0)
+        goto out;
     if (o->resume) {
         if (load_journal(jpath, &plan, &log) != 0)
             goto out;
@@ -817,7 +856,7 @@ static int run_qcorrect(session *s, tc_vec3 a, tc_vec3 b, const char *cal_path, 
         fprintf(stderr, "%s: no --calibration: assuming the tracker frame and the user frame {F} "
                         "coincide (the level-1 transform is the identity)\n", g_cmd);
     }
-    if (session_open(s) != 0)
+    if (session_open(s) != 0 || wait_first_pose(s) != 0)
         return EXIT_FAIL;
     static const char *const step_name[3] = {"unrotated", "rotated about a", "rotated about b"};
     static const char *const step_tag[3] = {"0", "a", "b"};
@@ -1080,11 +1119,8 @@ static int run_test(session *s, test_plan *tp, const char *out_path, int force, 
     }
     if (session_open(s) != 0)
         return EXIT_FAIL;
-    for (int t = 0; t < 20 && !s->have_status; t++) {
-        tc_pose p;
-        if (next_pose(s, &p, 50) < 0)
-            return EXIT_FAIL;
-    }
+    if (wait_first_pose(s) != 0)
+        return EXIT_FAIL;
     textbuf tb = {0};
     tc_appendlog jl = {.fd = -1};
     int exit_code = EXIT_FAIL, first = 0;
