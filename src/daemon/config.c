@@ -39,6 +39,12 @@ void tcd_config_defaults(tcd_config *out_cfg)
     out_cfg->udp_control = 1;
     out_cfg->multicast_port = 3885;
     out_cfg->multicast_ttl = 1;
+    out_cfg->vrpn_port = TCD_VRPN_DEFAULT_PORT;
+    snprintf(out_cfg->vrpn_tracker, sizeof out_cfg->vrpn_tracker, "%s", "Tracker0");
+    out_cfg->vrpn_max_clients = 16;
+    out_cfg->igtl_port = TCD_IGTL_DEFAULT_PORT;
+    snprintf(out_cfg->igtl_units, sizeof out_cfg->igtl_units, "%s", "mm");
+    out_cfg->igtl_max_clients = 16;
     out_cfg->log_level = TCD_LOG_INFO;
     out_cfg->status_interval = 1.0;
 }
@@ -183,6 +189,71 @@ int tcd_parse_hostport(const char *s, char *host, size_t hostlen, int *out_port,
     snprintf(host, hostlen, "%s", h);
     *out_port = (int)port;
     return 0;
+}
+
+int tcd_parse_listen(const char *s, int default_port, char *host, size_t hostlen, int *out_port, char *err,
+                     size_t errlen)
+{
+    if (strcmp(s, "on") == 0 || strcmp(s, "yes") == 0) {
+        snprintf(host, hostlen, "%s", "127.0.0.1");
+        *out_port = default_port;
+        return 0;
+    }
+    if (strchr(s, ':') || strcmp(s, "none") == 0 || strcmp(s, "off") == 0)
+        return tcd_parse_hostport(s, host, hostlen, out_port, err, errlen);
+    long port;
+    if (parse_long(s, 10, &port) < 0 || port < 1 || port > 65535 || !isdigit((unsigned char)s[0])) {
+        snprintf(err, errlen, "expected [HOST:]PORT (IPv4 address or localhost, port 1..65535), on or none, got '%s'",
+                 s);
+        return -1;
+    }
+    snprintf(host, hostlen, "%s", "127.0.0.1");
+    *out_port = (int)port;
+    return 0;
+}
+
+double tcd_units_metres(const char *units)
+{
+    static const struct { const char *name; double metres; } table[] = {
+        {"in", 0.0254}, {"inch", 0.0254}, {"inches", 0.0254}, {"mm", 0.001}, {"cm", 0.01},
+        {"m", 1.0},     {"ft", 0.3048},
+    };
+    for (size_t i = 0; i < sizeof table / sizeof table[0]; i++)
+        if (strcmp(units, table[i].name) == 0)
+            return table[i].metres;
+    return -1;
+}
+
+void tcd_igtl_device_name(const tcd_config *cfg, int sensor, char *buf, size_t len)
+{
+    if (sensor >= 1 && sensor <= cfg->nigtl_names && cfg->igtl_names[sensor - 1][0])
+        snprintf(buf, len, "%s", cfg->igtl_names[sensor - 1]);
+    else
+        snprintf(buf, len, "Sensor%dToTracker", sensor);
+}
+
+/* VRPN device names are looked up as NAME@host: letters, digits, '_', '-', '.'. */
+static int vrpn_name_ok(const char *s)
+{
+    size_t n = strlen(s);
+    if (n == 0 || n > TCD_VRPN_NAME_MAX)
+        return 0;
+    for (const char *p = s; *p; p++)
+        if (!isalnum((unsigned char)*p) && *p != '_' && *p != '-' && *p != '.')
+            return 0;
+    return 1;
+}
+
+/* OpenIGTLink device names: 1..20 printable ASCII bytes, no spaces or commas (list syntax). */
+static int igtl_name_ok(const char *s)
+{
+    size_t n = strlen(s);
+    if (n == 0 || n > TCD_IGTL_NAME_MAX)
+        return 0;
+    for (const char *p = s; *p; p++)
+        if (*p <= ' ' || *p >= 0x7F || *p == ',')
+            return 0;
+    return 1;
 }
 
 /* ---- device spec ------------------------------------------------------------------ */
@@ -379,7 +450,7 @@ void tcd_device_spec_format(const tcd_device_spec *dev, char *buf, size_t len)
 /* ---- the key table ---------------------------------------------------------------- */
 
 enum key_type { K_INT, K_OCTAL, K_DOUBLE, K_BOOL, K_STRING, K_DEVICE, K_LEVEL, K_SOLVER, K_LOGLEVEL,
-                K_UDP, K_MCAST, K_ALLOW };
+                K_UDP, K_MCAST, K_ALLOW, K_VRPN, K_VRPN_NAME, K_IGTL, K_IGTL_NAMES, K_IGTL_UNITS };
 
 struct key_def {
     const char *section;
@@ -414,13 +485,20 @@ static const struct key_def keys[] = {
     {"udp", "allow", K_ALLOW, 0, 0, 0, 0, NULL},
     {"udp", "multicast", K_MCAST, 0, 0, 0, 0, NULL},
     {"udp", "multicast_ttl", K_INT, F(multicast_ttl), 0, 0, 255, "hops"},
+    {"vrpn", "vrpn", K_VRPN, 0, 0, 0, 0, NULL},
+    {"vrpn", "vrpn_tracker", K_VRPN_NAME, 0, 0, 0, 0, NULL},
+    {"vrpn", "vrpn_max_clients", K_INT, F(vrpn_max_clients), 0, 1, 256, "clients"},
+    {"igtl", "igtl", K_IGTL, 0, 0, 0, 0, NULL},
+    {"igtl", "igtl_device_names", K_IGTL_NAMES, 0, 0, 0, 0, NULL},
+    {"igtl", "igtl_units", K_IGTL_UNITS, 0, 0, 0, 0, NULL},
+    {"igtl", "igtl_max_clients", K_INT, F(igtl_max_clients), 0, 1, 256, "clients"},
     {"log", "level", K_LOGLEVEL, F(log_level), 0, 0, 0, NULL},
     {"log", "status_interval", K_DOUBLE, F(status_interval), 0, 0.1, 3600, "seconds"},
 };
 #undef F
 #define NKEYS (sizeof keys / sizeof keys[0])
 
-static const char *const sections[] = {"device", "calibration", "unix", "udp", "log"};
+static const char *const sections[] = {"device", "calibration", "unix", "udp", "vrpn", "igtl", "log"};
 #define NSECTIONS (sizeof sections / sizeof sections[0])
 
 static int set_value(const struct key_def *k, const char *val, tcd_config *cfg, char *why, size_t wl)
@@ -499,6 +577,64 @@ static int set_value(const struct key_def *k, const char *val, tcd_config *cfg, 
         }
         snprintf(cfg->multicast_group, sizeof cfg->multicast_group, "%s", host);
         cfg->multicast_port = port;
+        return 0;
+    }
+    case K_VRPN:
+        return tcd_parse_listen(val, TCD_VRPN_DEFAULT_PORT, cfg->vrpn_host, sizeof cfg->vrpn_host, &cfg->vrpn_port,
+                                why, wl);
+    case K_IGTL:
+        return tcd_parse_listen(val, TCD_IGTL_DEFAULT_PORT, cfg->igtl_host, sizeof cfg->igtl_host, &cfg->igtl_port,
+                                why, wl);
+    case K_VRPN_NAME:
+        if (!vrpn_name_ok(val)) {
+            snprintf(why, wl, "expected a device name of 1..%d letters, digits, '_', '-' or '.', got '%s'",
+                     TCD_VRPN_NAME_MAX, val);
+            return -1;
+        }
+        snprintf(cfg->vrpn_tracker, sizeof cfg->vrpn_tracker, "%s", val);
+        return 0;
+    case K_IGTL_UNITS:
+        if (strcmp(val, "mm") != 0 && strcmp(val, "in") != 0 && strcmp(val, "m") != 0) {
+            snprintf(why, wl, "expected mm, in or m, got '%s'", val);
+            return -1;
+        }
+        snprintf(cfg->igtl_units, sizeof cfg->igtl_units, "%s", val);
+        return 0;
+    case K_IGTL_NAMES: {
+        /* Comma-separated, sensor 1 first; an empty entry keeps the default name. */
+        char names[TCD_MAX_SENSORS][TCD_IGTL_NAME_MAX + 1];
+        int n = 0;
+        const char *p = val;
+        for (;;) {
+            const char *comma = strchr(p, ',');
+            size_t l = comma ? (size_t)(comma - p) : strlen(p);
+            char name[64];
+            while (l > 0 && (*p == ' ' || *p == '\t'))
+                p++, l--;
+            while (l > 0 && (p[l - 1] == ' ' || p[l - 1] == '\t'))
+                l--;
+            if (n == TCD_MAX_SENSORS) {
+                snprintf(why, wl, "expected at most %d names (one per sensor)", TCD_MAX_SENSORS);
+                return -1;
+            }
+            if (l >= sizeof name) {
+                snprintf(why, wl, "expected names of at most %d characters, got '%.40s...'", TCD_IGTL_NAME_MAX, p);
+                return -1;
+            }
+            memcpy(name, p, l);
+            name[l] = '\0';
+            if (l > 0 && !igtl_name_ok(name)) {
+                snprintf(why, wl, "expected names of 1..%d printable characters without spaces, got '%s'",
+                         TCD_IGTL_NAME_MAX, name);
+                return -1;
+            }
+            snprintf(names[n++], sizeof names[0], "%s", name);
+            if (!comma)
+                break;
+            p = comma + 1;
+        }
+        memcpy(cfg->igtl_names, names, sizeof names[0] * (size_t)n);
+        cfg->nigtl_names = n;
         return 0;
     }
     case K_ALLOW: {
@@ -583,7 +719,7 @@ int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config 
                 if (strcmp(sn, sections[i]) == 0)
                     section = sections[i];
             if (!section) {
-                snprintf(err, errlen, "%s:%d: unknown section [%s]; expected device, calibration, unix, udp or log",
+                snprintf(err, errlen, "%s:%d: unknown section [%s]; expected device, calibration, unix, udp, vrpn, igtl or log",
                          name, lineno, sn);
                 return -1;
             }
@@ -672,8 +808,18 @@ int tcd_config_validate(const tcd_config *cfg, char *err, size_t errlen)
         snprintf(err, errlen, "unix socket path longer than 107 bytes");
         return -1;
     }
-    if (cfg->unix_path[0] == '\0' && cfg->udp_host[0] == '\0' && cfg->multicast_group[0] == '\0') {
-        snprintf(err, errlen, "no output: unix socket, udp listen and multicast are all disabled");
+    if (cfg->unix_path[0] == '\0' && cfg->udp_host[0] == '\0' && cfg->multicast_group[0] == '\0' &&
+        cfg->vrpn_host[0] == '\0' && cfg->igtl_host[0] == '\0') {
+        snprintf(err, errlen, "no output: unix socket, udp listen, multicast, vrpn and igtl are all disabled");
+        return -1;
+    }
+    /* VRPN takes TCP and UDP on its port, OpenIGTLink TCP, the native server UDP. */
+    if (cfg->vrpn_host[0] && cfg->igtl_host[0] && cfg->vrpn_port == cfg->igtl_port) {
+        snprintf(err, errlen, "vrpn and igtl both on port %d", cfg->vrpn_port);
+        return -1;
+    }
+    if (cfg->vrpn_host[0] && cfg->udp_host[0] && cfg->vrpn_port == cfg->udp_port) {
+        snprintf(err, errlen, "vrpn and udp listen both on UDP port %d", cfg->vrpn_port);
         return -1;
     }
     return 0;

@@ -11,6 +11,10 @@
 #define TCD_MAX_ALLOW 16
 #define TCD_MAX_SENSORS 14
 #define TCD_DEFAULT_JUMP_IN 2.0 /* farther than a hand moves in one 10 ms sample */
+#define TCD_VRPN_NAME_MAX 95    /* VRPN's limit on sender names */
+#define TCD_IGTL_NAME_MAX 20    /* the OpenIGTLink header's device name field */
+#define TCD_VRPN_DEFAULT_PORT 3883
+#define TCD_IGTL_DEFAULT_PORT 18944
 
 enum tcd_dev_kind { TCD_DEV_SIM = 0, TCD_DEV_FLOCK = 1, TCD_DEV_FASTRAK = 2 };
 enum tcd_transport_kind { TCD_TRANSPORT_AUTO = 0, TCD_TRANSPORT_TTY = 1, TCD_TRANSPORT_SERIALPORT = 2 };
@@ -75,6 +79,20 @@ typedef struct {
     int multicast_port;
     int multicast_ttl;
 
+    /* [vrpn] VRPN-compatible tracker server (TCP + UDP on one port) */
+    char vrpn_host[64];       /* empty = off (the default) */
+    int vrpn_port;
+    char vrpn_tracker[TCD_VRPN_NAME_MAX + 1]; /* device name clients ask for: NAME@host */
+    int vrpn_max_clients;
+
+    /* [igtl] OpenIGTLink TRANSFORM server */
+    char igtl_host[64];       /* empty = off (the default) */
+    int igtl_port;
+    char igtl_names[TCD_MAX_SENSORS][TCD_IGTL_NAME_MAX + 1]; /* sensor N -> [N-1]; "" = default */
+    int nigtl_names;
+    char igtl_units[8];       /* mm | in | m */
+    int igtl_max_clients;
+
     /* [log] */
     int log_level;            /* enum tcd_log_level */
     double status_interval;   /* seconds between STATUS messages to clients */
@@ -97,6 +115,14 @@ void tcd_device_spec_format(const tcd_device_spec *dev, char *buf, size_t len);
 /* "HOST:PORT" (HOST an IPv4 literal or "localhost"; "none" disables). */
 int tcd_parse_hostport(const char *s, char *host, size_t hostlen, int *out_port, char *err,
                        size_t errlen);
+/* "[HOST:]PORT" for the VRPN/OpenIGTLink servers: a bare PORT listens on 127.0.0.1, "on"
+ * on 127.0.0.1:default_port, "none"/"off" disables (host ""). */
+int tcd_parse_listen(const char *s, int default_port, char *host, size_t hostlen, int *out_port, char *err,
+                     size_t errlen);
+/* Metres per unit of a length unit name (in, inch, inches, mm, cm, m, ft), or -1 if unknown. */
+double tcd_units_metres(const char *units);
+/* The OpenIGTLink device name of 1-based sensor n: the configured one or "Sensor<n>ToTracker". */
+void tcd_igtl_device_name(const tcd_config *cfg, int sensor, char *buf, size_t len);
 int tcd_parse_cidr(const char *s, tcd_cidr *out_cidr);
 int tcd_cidr_match(const tcd_cidr *list, int n, uint32_t addr);
 /* "error", "warning", "notice", "info", "debug" → enum tcd_log_level, or -1. */

@@ -4,6 +4,8 @@
 #include "core/tcmath.h"
 #include "daemon/devmgr.h"
 #include "daemon/log.h"
+#include "daemon/out_igtl.h"
+#include "daemon/out_vrpn.h"
 #include "daemon/publish.h"
 
 #include <errno.h>
@@ -103,6 +105,10 @@ static void on_frame(void *ctx, const tcd_record *recs, size_t n, int64_t t_mono
         tcd_unixpub_frame(d->unixpub, &d->batch, t_mono_ns);
     if (d->udppub)
         tcd_udppub_frame(d->udppub, &d->batch, t_mono_ns);
+    if (d->vrpnout)
+        tcd_vrpnout_frame(d->vrpnout, poses, np);
+    if (d->igtlout)
+        tcd_igtlout_frame(d->igtlout, poses, np);
 }
 
 /* Threads started before main (OpenBLAS starts its workers from a library constructor) do
@@ -182,6 +188,20 @@ int tcd_daemon_init(tcd_daemon *d)
         if (d->cfg.multicast_group[0])
             tcd_info("multicast output to %s:%d", d->cfg.multicast_group, d->cfg.multicast_port);
     }
+    if (d->cfg.vrpn_host[0]) {
+        if (tcd_vrpnout_create(d, &d->vrpnout, err, sizeof err) < 0) {
+            tcd_err("%s", err);
+            return -1;
+        }
+        tcd_info("vrpn: serving %s@%s:%d (tcp and udp)", d->cfg.vrpn_tracker, d->cfg.vrpn_host, d->cfg.vrpn_port);
+    }
+    if (d->cfg.igtl_host[0]) {
+        if (tcd_igtlout_create(d, &d->igtlout, err, sizeof err) < 0) {
+            tcd_err("%s", err);
+            return -1;
+        }
+        tcd_info("igtl: serving TRANSFORM on %s:%d (%s)", d->cfg.igtl_host, d->cfg.igtl_port, d->cfg.igtl_units);
+    }
     return 0;
 }
 
@@ -191,6 +211,10 @@ void tcd_daemon_fini(tcd_daemon *d)
     d->unixpub = NULL;
     tcd_udppub_destroy(d->udppub);
     d->udppub = NULL;
+    tcd_vrpnout_destroy(d->vrpnout);
+    d->vrpnout = NULL;
+    tcd_igtlout_destroy(d->igtlout);
+    d->igtlout = NULL;
     tcd_devmgr_destroy(d->dev);
     d->dev = NULL;
     tcd_calhold_fini(&d->cal);
@@ -231,8 +255,11 @@ static void status_tick(tcd_daemon *d, int64_t now_ns)
     int periodic = now_ns >= d->next_status_ns;
     if (!changed && !periodic)
         return;
-    if (changed)
+    if (changed) {
         status_notify(d);
+        if (d->vrpnout)
+            tcd_vrpnout_status_changed(d->vrpnout);
+    }
     d->last_state = state;
     d->last_level = level;
     d->last_calib_id = d->cal.id;
@@ -248,7 +275,8 @@ static int64_t min64(int64_t a, int64_t b) { return a < b ? a : b; }
 
 int tcd_daemon_run(tcd_daemon *d)
 {
-    int npfd = 3 + tcd_unixpub_max_pollfds(d->unixpub);
+    int npfd = 3 + tcd_unixpub_max_pollfds(d->unixpub) + tcd_vrpnout_max_pollfds(d->vrpnout) +
+               tcd_igtlout_max_pollfds(d->igtlout);
     struct pollfd *pfd = calloc((size_t)npfd, sizeof *pfd);
     if (!pfd) {
         tcd_err("out of memory");
@@ -275,6 +303,8 @@ int tcd_daemon_run(tcd_daemon *d)
         deadline = min64(deadline, d->next_status_ns);
         deadline = min64(deadline, tcd_notify_deadline(&d->notify));
         deadline = min64(deadline, tcd_udppub_deadline(d->udppub));
+        if (d->vrpnout)
+            deadline = min64(deadline, tcd_vrpnout_deadline(d->vrpnout));
         int timeout_ms = 0;
         if (deadline > now) {
             int64_t ms = (deadline - now + 999999) / 1000000; /* round up: never spin early */
@@ -295,6 +325,12 @@ int tcd_daemon_run(tcd_daemon *d)
         int i_unix = n;
         int nunix = d->unixpub ? tcd_unixpub_pollfds(d->unixpub, &pfd[n], npfd - n) : 0;
         n += nunix;
+        int i_vrpn = n;
+        int nvrpn = d->vrpnout ? tcd_vrpnout_pollfds(d->vrpnout, &pfd[n], npfd - n) : 0;
+        n += nvrpn;
+        int i_igtl = n;
+        int nigtl = d->igtlout ? tcd_igtlout_pollfds(d->igtlout, &pfd[n], npfd - n) : 0;
+        n += nigtl;
 
         int rc = poll(pfd, (nfds_t)n, timeout_ms);
         if (rc < 0 && errno != EINTR) {
@@ -314,6 +350,11 @@ int tcd_daemon_run(tcd_daemon *d)
             tcd_udppub_expire(d->udppub, now);
         if (nunix && rc > 0)
             tcd_unixpub_dispatch(d->unixpub, &pfd[i_unix], nunix, now);
+        /* Called on timeouts too: handshake deadlines. */
+        if (nvrpn)
+            tcd_vrpnout_dispatch(d->vrpnout, &pfd[i_vrpn], rc > 0 ? nvrpn : 0, now);
+        if (nigtl && rc > 0)
+            tcd_igtlout_dispatch(d->igtlout, &pfd[i_igtl], nigtl, now);
         status_tick(d, now);
         tcd_notify_tick(&d->notify, now, 1);
     }

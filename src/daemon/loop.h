@@ -20,6 +20,8 @@
 typedef struct tcd_devmgr tcd_devmgr;
 typedef struct tcd_unixpub tcd_unixpub;
 typedef struct tcd_udppub tcd_udppub;
+typedef struct tcd_vrpnout tcd_vrpnout;
+typedef struct tcd_igtlout tcd_igtlout;
 
 typedef struct tcd_daemon {
     tcd_config cfg;
@@ -27,6 +29,8 @@ typedef struct tcd_daemon {
     tcd_devmgr *dev;
     tcd_unixpub *unixpub;
     tcd_udppub *udppub;
+    tcd_vrpnout *vrpnout;    /* VRPN tracker server, NULL = off */
+    tcd_igtlout *igtlout;    /* OpenIGTLink server, NULL = off */
     tcd_notify notify;
     int sigfd;
     int running;

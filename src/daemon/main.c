@@ -26,6 +26,8 @@ static void usage(FILE *f)
             "  --solver NAME        newton | simplex (level-3 inverse)\n"
             "  --unix PATH|none     Unix socket (default /run/trackcald/trackcald.sock)\n"
             "  --udp HOST:PORT|none UDP subscription endpoint (default 127.0.0.1:3884)\n"
+            "  --vrpn [HOST:]PORT|none  VRPN tracker server, TCP+UDP (default off; PORT alone: 127.0.0.1)\n"
+            "  --igtl [HOST:]PORT|none  OpenIGTLink TRANSFORM server (default off; PORT alone: 127.0.0.1)\n"
             "  --watchdog SEC       reopen the device after SEC seconds without data\n"
             "  --log-level LEVEL    error | warning | notice | info | debug\n"
             "  --version            print the version and exit\n");
@@ -91,7 +93,7 @@ static int check_calibration(const tcd_config *cfg)
 }
 
 struct override {
-    const char *device, *calibration, *level, *solver, *unix_path, *udp, *watchdog, *log_level;
+    const char *device, *calibration, *level, *solver, *unix_path, *udp, *watchdog, *log_level, *vrpn, *igtl;
 };
 
 static int apply_overrides(const struct override *o, tcd_config *cfg, char *err, size_t errlen)
@@ -131,6 +133,16 @@ static int apply_overrides(const struct override *o, tcd_config *cfg, char *err,
         snprintf(err, errlen, "--udp: %s", why);
         return -1;
     }
+    if (o->vrpn && tcd_parse_listen(o->vrpn, TCD_VRPN_DEFAULT_PORT, cfg->vrpn_host, sizeof cfg->vrpn_host,
+                                    &cfg->vrpn_port, why, sizeof why) < 0) {
+        snprintf(err, errlen, "--vrpn: %s", why);
+        return -1;
+    }
+    if (o->igtl && tcd_parse_listen(o->igtl, TCD_IGTL_DEFAULT_PORT, cfg->igtl_host, sizeof cfg->igtl_host,
+                                    &cfg->igtl_port, why, sizeof why) < 0) {
+        snprintf(err, errlen, "--igtl: %s", why);
+        return -1;
+    }
     if (o->watchdog) {
         char *end;
         double v = strtod(o->watchdog, &end);
@@ -166,6 +178,7 @@ int main(int argc, char **argv)
         {"--config", NULL},           {"--device", &o.device},   {"--calibration", &o.calibration},
         {"--level", &o.level},        {"--solver", &o.solver},   {"--unix", &o.unix_path},
         {"--udp", &o.udp},            {"--watchdog", &o.watchdog}, {"--log-level", &o.log_level},
+        {"--vrpn", &o.vrpn},          {"--igtl", &o.igtl},
     };
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -234,6 +247,22 @@ int main(int argc, char **argv)
                d.cfg.calibration[0] ? d.cfg.calibration : "none", d.cfg.level,
                d.cfg.unix_path[0] ? d.cfg.unix_path : "none", d.cfg.udp_host[0] ? d.cfg.udp_host : "none",
                d.cfg.udp_host[0] ? ":" : "", d.cfg.udp_host[0] ? d.cfg.udp_port : 0);
+        if (d.cfg.vrpn_host[0])
+            printf("  vrpn %s@%s:%d\n", d.cfg.vrpn_tracker, d.cfg.vrpn_host, d.cfg.vrpn_port);
+        else
+            printf("  vrpn none\n");
+        if (d.cfg.igtl_host[0]) {
+            printf("  igtl %s:%d, units %s, devices", d.cfg.igtl_host, d.cfg.igtl_port, d.cfg.igtl_units);
+            int ns = d.cfg.device.sensors > 0 ? d.cfg.device.sensors : 1;
+            for (int s = 1; s <= ns; s++) {
+                char name[TCD_IGTL_NAME_MAX + 1];
+                tcd_igtl_device_name(&d.cfg, s, name, sizeof name);
+                printf("%s%s", s > 1 ? "," : " ", name);
+            }
+            printf("\n");
+        } else {
+            printf("  igtl none\n");
+        }
         if (check_calibration(&d.cfg) < 0) {
             fprintf(stderr, "trackcald: configuration invalid\n");
             return 1;

@@ -1,0 +1,538 @@
+/* out_vrpn — VRPN tracker server: direct TCP and UDP-lob connections, cookie, descriptions,
+ * Pos_Quat stream, ping/pong, state text messages. Wire format: proto/vrpn_wire. */
+#define _GNU_SOURCE /* accept4 */
+#include "daemon/out_vrpn.h"
+
+#include "daemon/log.h"
+#include "daemon/out_tcp.h"
+#include "proto/vrpn_wire.h"
+
+#include <arpa/inet.h>
+#include <errno.h>
+#include <netinet/tcp.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#define HANDSHAKE_NS (10 * 1000000000LL) /* connect-back + cookie must be done by then */
+#define IN_CAP (VRW_HEADER_LEN + VRW_MAX_IN_PAYLOAD + 8)
+
+/* Our ids: sender 0 is the tracker; the types in this order. */
+enum { T_POS_QUAT = 0, T_PONG = 1, T_TEXT = 2, NTYPES };
+static const char *const type_names[NTYPES] = {VRW_TYPE_POS_QUAT, VRW_TYPE_PONG, VRW_TYPE_TEXT};
+
+enum vstate { VC_CONNECTING, VC_COOKIE, VC_RUN };
+
+typedef struct {
+    int fd;
+    unsigned id;
+    int state;                 /* enum vstate */
+    int lobbed;                /* we connected back after a UDP lob */
+    struct sockaddr_in peer;
+    int64_t deadline_ns;       /* handshake timeout; 0 once running */
+    tcd_outq out;
+    uint8_t *in;               /* unparsed input, in_len bytes */
+    size_t in_len;
+    int32_t ping_type;         /* the client's id for "vrpn_Base ping_message", -1 = none */
+    int32_t tracker_sender;    /* the client's id for our tracker name, -1 = none */
+    struct sockaddr_in udp_to; /* sin_port 0 = no UDP: Pos_Quat goes over TCP */
+    uint64_t poses, pongs;
+    int dead;
+    int pfd_index;             /* slot in the last pollfds() slice, -1 = none */
+} vclient;
+
+struct tcd_vrpnout {
+    tcd_daemon *d;
+    int lfd, ufd;
+    vclient **clients;
+    int nclients, max_clients;
+    unsigned next_id;
+    uint32_t seq;
+    uint8_t frame[TCD_BATCH_MAX * VRW_POS_QUAT_MSG_LEN];
+    int warned_units;
+};
+
+static uint32_t sec_of(int64_t ns) { return (uint32_t)(ns / 1000000000); }
+static uint32_t usec_of(int64_t ns) { return (uint32_t)(ns % 1000000000 / 1000); }
+
+static void client_close(vclient *c, const char *why)
+{
+    if (c->dead)
+        return;
+    char who[48];
+    tcd_peer_name(&c->peer, who, sizeof who);
+    tcd_info("vrpn client %u (%s): %s (%llu poses sent)", c->id, who, why, (unsigned long long)c->poses);
+    close(c->fd);
+    c->fd = -1;
+    c->dead = 1;
+}
+
+static void client_free(vclient *c)
+{
+    if (c->fd >= 0)
+        close(c->fd);
+    tcd_outq_fini(&c->out);
+    free(c->in);
+    free(c);
+}
+
+static void reap(tcd_vrpnout *v)
+{
+    for (int i = 0; i < v->nclients;) {
+        if (v->clients[i]->dead) {
+            client_free(v->clients[i]);
+            v->clients[i] = v->clients[--v->nclients];
+        } else {
+            i++;
+        }
+    }
+}
+
+/* Queue bytes for a client; a full queue means it is not reading: drop it. */
+static void client_put(vclient *c, const uint8_t *b, size_t n)
+{
+    if (c->dead)
+        return;
+    if (tcd_outq_put(&c->out, b, n) < 0) {
+        client_close(c, "disconnected: not reading (queue full)");
+        return;
+    }
+}
+
+static void client_flush(vclient *c)
+{
+    if (!c->dead && tcd_outq_flush(&c->out, c->fd) < 0) {
+        char why[96];
+        snprintf(why, sizeof why, "write failed: %s", strerror(errno));
+        client_close(c, why);
+    }
+}
+
+/* Our half of the handshake: cookie, then the names of our sender and types. */
+static void send_greeting(tcd_vrpnout *v, vclient *c)
+{
+    uint8_t buf[VRW_COOKIE_LEN + 4 * 128];
+    size_t used = VRW_COOKIE_LEN, len;
+    int64_t now = tcd_now_real();
+    vrw_cookie_write(buf);
+    if (vrw_encode_description(buf + used, sizeof buf - used, VRW_SENDER_DESCRIPTION, 0, v->d->cfg.vrpn_tracker,
+                               sec_of(now), usec_of(now), &len) == VRW_OK)
+        used += len;
+    for (int t = 0; t < NTYPES; t++)
+        if (vrw_encode_description(buf + used, sizeof buf - used, VRW_TYPE_DESCRIPTION, t, type_names[t], sec_of(now),
+                                   usec_of(now), &len) == VRW_OK)
+            used += len;
+    client_put(c, buf, used);
+    client_flush(c);
+}
+
+static vclient *client_new(tcd_vrpnout *v, int fd, const struct sockaddr_in *peer, int state, int64_t now_ns)
+{
+    vclient *c = calloc(1, sizeof *c);
+    if (!c || tcd_outq_init(&c->out, (size_t)v->d->cfg.client_buffer) < 0 || !(c->in = malloc(IN_CAP))) {
+        if (c)
+            tcd_outq_fini(&c->out);
+        free(c);
+        close(fd);
+        tcd_err("vrpn: out of memory for a client");
+        return NULL;
+    }
+    int one = 1;
+    setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one); /* one write per frame: send it now */
+    c->fd = fd;
+    c->id = ++v->next_id;
+    c->state = state;
+    c->peer = *peer;
+    c->deadline_ns = now_ns + HANDSHAKE_NS;
+    c->ping_type = -1;
+    c->tracker_sender = -1;
+    c->pfd_index = -1;
+    v->clients[v->nclients++] = c;
+    return c;
+}
+
+int tcd_vrpnout_create(tcd_daemon *d, tcd_vrpnout **out_v, char *err, size_t errlen)
+{
+    const tcd_config *cfg = &d->cfg;
+    tcd_vrpnout *v = calloc(1, sizeof *v);
+    if (!v || !(v->clients = calloc((size_t)cfg->vrpn_max_clients, sizeof *v->clients))) {
+        free(v);
+        snprintf(err, errlen, "vrpn: out of memory");
+        return -1;
+    }
+    v->d = d;
+    v->lfd = v->ufd = -1;
+    v->max_clients = cfg->vrpn_max_clients;
+    char why[200];
+    if (tcd_tcp_listen(cfg->vrpn_host, cfg->vrpn_port, &v->lfd, why, sizeof why) < 0) {
+        snprintf(err, errlen, "vrpn: %s", why);
+        goto fail;
+    }
+    struct sockaddr_in sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sin_family = AF_INET;
+    sa.sin_port = htons((uint16_t)cfg->vrpn_port);
+    inet_pton(AF_INET, cfg->vrpn_host, &sa.sin_addr);
+    v->ufd = socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
+    if (v->ufd < 0 || bind(v->ufd, (struct sockaddr *)&sa, sizeof sa) < 0) {
+        snprintf(err, errlen, "vrpn: udp %s:%d: %s", cfg->vrpn_host, cfg->vrpn_port, strerror(errno));
+        goto fail;
+    }
+    *out_v = v;
+    return 0;
+fail:
+    tcd_vrpnout_destroy(v);
+    return -1;
+}
+
+void tcd_vrpnout_destroy(tcd_vrpnout *v)
+{
+    if (!v)
+        return;
+    for (int i = 0; i < v->nclients; i++)
+        client_free(v->clients[i]);
+    if (v->lfd >= 0)
+        close(v->lfd);
+    if (v->ufd >= 0)
+        close(v->ufd);
+    free(v->clients);
+    free(v);
+}
+
+int tcd_vrpnout_nclients(const tcd_vrpnout *v) { return v ? v->nclients : 0; }
+int tcd_vrpnout_max_pollfds(const tcd_vrpnout *v) { return v ? 2 + v->max_clients : 0; }
+
+int tcd_vrpnout_pollfds(tcd_vrpnout *v, struct pollfd *pfd, int max)
+{
+    reap(v);
+    if (max < 2)
+        return 0;
+    int n = 0;
+    pfd[n++] = (struct pollfd){.fd = v->lfd, .events = v->nclients < v->max_clients ? POLLIN : 0};
+    pfd[n++] = (struct pollfd){.fd = v->ufd, .events = POLLIN};
+    for (int i = 0; i < v->nclients && n < max; i++) {
+        vclient *c = v->clients[i];
+        short ev = c->state == VC_CONNECTING ? POLLOUT : POLLIN;
+        if (c->out.len > 0)
+            ev |= POLLOUT;
+        c->pfd_index = n;
+        pfd[n++] = (struct pollfd){.fd = c->fd, .events = ev};
+    }
+    return n;
+}
+
+int64_t tcd_vrpnout_deadline(const tcd_vrpnout *v)
+{
+    int64_t t = INT64_MAX;
+    for (int i = 0; v && i < v->nclients; i++)
+        if (!v->clients[i]->dead && v->clients[i]->deadline_ns && v->clients[i]->deadline_ns < t)
+            t = v->clients[i]->deadline_ns;
+    return t;
+}
+
+/* ---- input from a client ---- */
+
+static void on_message(tcd_vrpnout *v, vclient *c, const vrw_header *h, const uint8_t *payload)
+{
+    size_t plen = h->len - VRW_HEADER_LEN;
+    char name[VRW_NAME_MAX + 1];
+    switch (h->type) {
+    case VRW_SENDER_DESCRIPTION:
+        if (vrw_parse_description(payload, plen, name, sizeof name) == VRW_OK &&
+            strcmp(name, v->d->cfg.vrpn_tracker) == 0)
+            c->tracker_sender = h->sender;
+        return;
+    case VRW_TYPE_DESCRIPTION:
+        if (vrw_parse_description(payload, plen, name, sizeof name) == VRW_OK && strcmp(name, VRW_TYPE_PING) == 0)
+            c->ping_type = h->sender;
+        return;
+    case VRW_UDP_DESCRIPTION: {
+        uint32_t ip;
+        uint16_t port;
+        if (vrw_parse_udp_description(h, payload, plen, &ip, &port) != VRW_OK)
+            return;
+        /* Send only to the host at the other end of this TCP connection, whatever address
+         * it named: a client must not be able to aim our stream at a third party. */
+        c->udp_to = c->peer;
+        c->udp_to.sin_port = htons(port);
+        if (ip != ntohl(c->peer.sin_addr.s_addr))
+            tcd_debug("vrpn client %u: UDP description names another address; using the TCP peer's", c->id);
+        return;
+    }
+    default:
+        break;
+    }
+    if (h->type >= 0 && h->type == c->ping_type && h->sender == c->tracker_sender) {
+        int64_t now = tcd_now_real();
+        vrw_header pong = {0, sec_of(now), usec_of(now), 0, T_PONG, v->seq++};
+        uint8_t buf[VRW_HEADER_LEN];
+        size_t len;
+        if (vrw_encode(buf, sizeof buf, &pong, NULL, 0, &len) == VRW_OK) {
+            client_put(c, buf, len);
+            c->pongs++;
+        }
+    }
+    /* anything else (other devices' messages, log descriptions, ...): ignored */
+}
+
+static void client_readable(tcd_vrpnout *v, vclient *c)
+{
+    for (int budget = 0; budget < 16 && !c->dead; budget++) {
+        ssize_t r = recv(c->fd, c->in + c->in_len, IN_CAP - c->in_len, MSG_DONTWAIT);
+        if (r == 0) {
+            client_close(c, "disconnected");
+            return;
+        }
+        if (r < 0) {
+            if (errno == EINTR)
+                continue;
+            if (errno == ECONNRESET) {
+                client_close(c, "disconnected (reset)");
+            } else if (errno != EAGAIN && errno != EWOULDBLOCK) {
+                char why[96];
+                snprintf(why, sizeof why, "read failed: %s", strerror(errno));
+                client_close(c, why);
+            }
+            return;
+        }
+        c->in_len += (size_t)r;
+        size_t off = 0;
+        if (c->state == VC_COOKIE) {
+            if (c->in_len < VRW_COOKIE_LEN)
+                continue;
+            int rc = vrw_cookie_check(c->in);
+            if (rc < 0) {
+                client_close(c, "not a VRPN 07 client (bad cookie)");
+                return;
+            }
+            if (rc == VRW_MINOR_VERSION)
+                tcd_info("vrpn client %u: VRPN minor version %.2s (we speak 07.38)", c->id, (const char *)c->in + 14);
+            c->state = VC_RUN;
+            c->deadline_ns = 0;
+            off = VRW_COOKIE_LEN;
+            char who[48];
+            tcd_peer_name(&c->peer, who, sizeof who);
+            tcd_info("vrpn client %u (%s) connected%s (%d of %d)", c->id, who, c->lobbed ? " (udp lob)" : "",
+                     v->nclients, v->max_clients);
+        }
+        for (;;) {
+            vrw_header h;
+            const uint8_t *payload;
+            size_t used;
+            int rc = vrw_next_message(c->in + off, c->in_len - off, VRW_MAX_IN_PAYLOAD, &h, &payload, &used);
+            if (rc == VRW_NEED_MORE)
+                break;
+            if (rc < 0) {
+                client_close(c, "garbage on the connection (bad message length)");
+                return;
+            }
+            on_message(v, c, &h, payload);
+            off += used;
+        }
+        memmove(c->in, c->in + off, c->in_len - off);
+        c->in_len -= off;
+    }
+    client_flush(c);
+}
+
+/* A connect-back finished (or failed). */
+static void client_connected(tcd_vrpnout *v, vclient *c)
+{
+    int soerr = 0;
+    socklen_t sl = sizeof soerr;
+    if (getsockopt(c->fd, SOL_SOCKET, SO_ERROR, &soerr, &sl) < 0 || soerr) {
+        char why[96];
+        snprintf(why, sizeof why, "connect back failed: %s", strerror(soerr ? soerr : errno));
+        client_close(c, why);
+        return;
+    }
+    c->state = VC_COOKIE;
+    send_greeting(v, c);
+}
+
+static void accept_clients(tcd_vrpnout *v, int64_t now_ns)
+{
+    while (v->nclients < v->max_clients) {
+        struct sockaddr_in peer;
+        socklen_t pl = sizeof peer;
+        int fd = accept4(v->lfd, (struct sockaddr *)&peer, &pl, SOCK_NONBLOCK | SOCK_CLOEXEC);
+        if (fd < 0)
+            return;
+        if (pl < sizeof peer || peer.sin_family != AF_INET || !tcd_peer_allowed(&v->d->cfg, &peer)) {
+            char who[48];
+            tcd_peer_name(&peer, who, sizeof who);
+            tcd_debug("vrpn: refused TCP connection from %s (not an allowed network)", who);
+            close(fd);
+            continue;
+        }
+        vclient *c = client_new(v, fd, &peer, VC_COOKIE, now_ns);
+        if (c)
+            send_greeting(v, c);
+    }
+}
+
+/* UDP lobs "IP PORT\0": connect back to a client's TCP port. The target must be the lob's
+ * own source host (or both loopback), inside the allowed networks, and not already being
+ * served: VRPN clients repeat the lob every ~2 s until we connect. */
+static void read_lobs(tcd_vrpnout *v, int64_t now_ns)
+{
+    for (int budget = 0; budget < 32; budget++) {
+        uint8_t buf[256];
+        struct sockaddr_in from;
+        socklen_t fl = sizeof from;
+        ssize_t r = recvfrom(v->ufd, buf, sizeof buf, MSG_DONTWAIT, (struct sockaddr *)&from, &fl);
+        if (r < 0)
+            return;
+        char who[48];
+        tcd_peer_name(&from, who, sizeof who);
+        if (fl < sizeof from || from.sin_family != AF_INET || !tcd_peer_allowed(&v->d->cfg, &from)) {
+            tcd_debug("vrpn: lob from %s ignored (not an allowed network)", who);
+            continue;
+        }
+        char host[64];
+        uint16_t port;
+        struct sockaddr_in to;
+        memset(&to, 0, sizeof to);
+        to.sin_family = AF_INET;
+        if (vrw_parse_lob(buf, (size_t)r, host, sizeof host, &port) != VRW_OK ||
+            inet_pton(AF_INET, host, &to.sin_addr) != 1) {
+            tcd_debug("vrpn: bad lob from %s (expected \"IPv4 PORT\\0\", port >= 1024)", who);
+            continue;
+        }
+        to.sin_port = htons(port);
+        int same_host = to.sin_addr.s_addr == from.sin_addr.s_addr;
+        int both_lo = (ntohl(to.sin_addr.s_addr) >> 24) == 127 && (ntohl(from.sin_addr.s_addr) >> 24) == 127;
+        if (!same_host && !both_lo) {
+            tcd_debug("vrpn: lob from %s names another host %s: ignored", who, host);
+            continue;
+        }
+        int dup = 0;
+        for (int i = 0; i < v->nclients && !dup; i++)
+            dup = v->clients[i]->lobbed && !v->clients[i]->dead &&
+                  v->clients[i]->peer.sin_addr.s_addr == to.sin_addr.s_addr && v->clients[i]->peer.sin_port == to.sin_port;
+        if (dup)
+            continue;
+        if (v->nclients >= v->max_clients) {
+            tcd_debug("vrpn: lob from %s ignored: %d clients", who, v->nclients);
+            continue;
+        }
+        int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
+        if (fd < 0)
+            return;
+        int rc = connect(fd, (struct sockaddr *)&to, sizeof to);
+        if (rc < 0 && errno != EINPROGRESS) {
+            tcd_debug("vrpn: connect back to %s:%u: %s", host, port, strerror(errno));
+            close(fd);
+            continue;
+        }
+        vclient *c = client_new(v, fd, &to, VC_CONNECTING, now_ns);
+        if (!c)
+            continue;
+        c->lobbed = 1;
+        if (rc == 0)
+            client_connected(v, c);
+    }
+}
+
+void tcd_vrpnout_dispatch(tcd_vrpnout *v, const struct pollfd *pfd, int n, int64_t now_ns)
+{
+    for (int i = 0; i < v->nclients; i++) {
+        vclient *c = v->clients[i];
+        if (c->dead)
+            continue;
+        if (c->deadline_ns && now_ns >= c->deadline_ns) {
+            client_close(c, c->state == VC_CONNECTING ? "connect back timed out" : "handshake timed out");
+            continue;
+        }
+        int k = c->pfd_index;
+        if (k < 2 || k >= n || pfd[k].fd != c->fd || !pfd[k].revents)
+            continue;
+        if (c->state == VC_CONNECTING) {
+            if (pfd[k].revents & (POLLOUT | POLLERR | POLLHUP))
+                client_connected(v, c);
+            continue;
+        }
+        if (pfd[k].revents & (POLLIN | POLLERR | POLLHUP))
+            client_readable(v, c);
+        if (!c->dead && (pfd[k].revents & POLLOUT))
+            client_flush(c);
+    }
+    if (n >= 1 && (pfd[0].revents & POLLIN))
+        accept_clients(v, now_ns);
+    if (n >= 2 && (pfd[1].revents & POLLIN))
+        read_lobs(v, now_ns);
+    reap(v);
+}
+
+/* ---- output ---- */
+
+void tcd_vrpnout_frame(tcd_vrpnout *v, const tcw_pose *poses, int n)
+{
+    if (v->nclients == 0 || n <= 0)
+        return;
+    double m = tcd_units_metres(v->d->cal.units);
+    if (m < 0) {
+        if (!v->warned_units)
+            tcd_warn("vrpn: unknown calibration units '%s': sending them as inches", v->d->cal.units);
+        v->warned_units = 1;
+        m = 0.0254;
+    }
+    size_t used = 0;
+    for (int i = 0; i < n && i < TCD_BATCH_MAX; i++) {
+        const tcw_pose *p = &poses[i];
+        vrw_pos_quat pq = {(int32_t)p->sensor - 1,
+                           {p->pose.p.x * m, p->pose.p.y * m, p->pose.p.z * m},
+                           {p->pose.q.x, p->pose.q.y, p->pose.q.z, p->pose.q.w}};
+        size_t len;
+        if (vrw_encode_pos_quat(v->frame + used, sizeof v->frame - used, 0, T_POS_QUAT, sec_of(p->t_real_ns),
+                                usec_of(p->t_real_ns), v->seq++, &pq, &len) != VRW_OK)
+            break;
+        used += len;
+    }
+    for (int i = 0; i < v->nclients; i++) {
+        vclient *c = v->clients[i];
+        if (c->dead || c->state != VC_RUN)
+            continue;
+        if (c->udp_to.sin_port) {
+            /* The low-latency path: one datagram per frame (16 x 88 bytes fits in 1472). */
+            if (sendto(v->ufd, v->frame, used, MSG_DONTWAIT, (struct sockaddr *)&c->udp_to, sizeof c->udp_to) < 0)
+                tcd_debug("vrpn client %u: udp send: %s", c->id, strerror(errno));
+            else
+                c->poses += (uint64_t)n;
+            continue;
+        }
+        client_put(c, v->frame, used);
+        if (!c->dead) {
+            c->poses += (uint64_t)n;
+            client_flush(c);
+        }
+    }
+}
+
+void tcd_vrpnout_status_changed(tcd_vrpnout *v)
+{
+    if (v->nclients == 0)
+        return;
+    tcw_status_msg st;
+    tcd_daemon_status(v->d, &st);
+    char text[VRW_TEXT_LEN];
+    snprintf(text, sizeof text, "trackcald: device %s%s%s, level %u, calibration %08x", tcw_device_state_name(st.state),
+             st.state_text[0] ? ": " : "", st.state_text, st.level, st.calib_id);
+    uint32_t sev = st.state == TCW_DEV_STREAMING || st.state == TCW_DEV_STARTING ? VRW_TEXT_NORMAL
+                   : st.state == TCW_DEV_FAILED                                ? VRW_TEXT_ERROR
+                                                                               : VRW_TEXT_WARNING;
+    uint8_t buf[VRW_HEADER_LEN + VRW_TEXT_PAYLOAD_LEN];
+    size_t len;
+    if (vrw_encode_text(buf, sizeof buf, 0, T_TEXT, sec_of(st.t_real_ns), usec_of(st.t_real_ns), sev, text, &len) !=
+        VRW_OK)
+        return;
+    for (int i = 0; i < v->nclients; i++) {
+        vclient *c = v->clients[i];
+        if (c->dead || c->state != VC_RUN)
+            continue;
+        client_put(c, buf, len);
+        client_flush(c);
+    }
+}
