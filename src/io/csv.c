@@ -195,8 +195,8 @@ int tc_csv_parse(const char *text, size_t len, const char *name, tc_csv *csv, ch
             }
             csv->ncols = nf;
             csv->header_line = line;
+            memcpy(csv->cols, fields, (size_t)nf * sizeof *fields); /* owned by csv from here */
             for (int i = 0; i < nf; i++) {
-                csv->cols[i] = fields[i];
                 if (fields[i][0] == 0) {
                     seterr(err, errlen, name, line, "empty column name in header (column %d)", i + 1);
                     goto fail;

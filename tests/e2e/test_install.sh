@@ -6,6 +6,10 @@
 . "$(dirname "$0")/daemon_lib.sh"
 BUILD=$(cd "$BIN/.." && pwd)
 P=$WORK/prefix
+# A sanitizer build installs instrumented libraries: its consumers must link the runtime too.
+if grep -q "^TRACKCAL_SANITIZE:BOOL=ON" "$BUILD/CMakeCache.txt" 2>/dev/null; then
+    export CFLAGS="-O1 -g -fsanitize=address,undefined" LDFLAGS="-fsanitize=address,undefined"
+fi
 
 cmake --install "$BUILD" --prefix "$P" >"$WORK/install.log" 2>&1 || { cat "$WORK/install.log" >&2; fail "cmake --install"; }
 # Nothing may land outside the prefix (an absolute DESTINATION would ignore --prefix).
