@@ -96,6 +96,27 @@ import json, sys; d = json.loads(sys.argv[1])
 assert d['points'] == 105, d
 assert 0.003 < d['position']['median'] < 0.04, d
 assert 0.03 < d['angle_deg']['median'] < 0.5, d" "$cmp" || fail "compare out of range: $cmp"
+# ... and its statistics against numpy/scipy on the two files
+python3 - "$cmp" "$WORK/acq.csv" "$WORK/sim21.csv" <<'PYEOF' || fail "compare differs from the numpy oracle"
+import json, sys
+import numpy as np
+from scipy.spatial.transform import Rotation
+d = json.loads(sys.argv[1])
+def load(path):
+    lines = [l for l in open(path).read().splitlines() if l and not l.startswith("#")]
+    cols = lines[0].split(",")
+    a = np.array([[float(x) for x in l.split(",")] for l in lines[1:]])
+    c = {n: a[:, cols.index(n)] for n in cols}
+    o = np.lexsort((c["i"], c["j"], c["k"]))
+    return (np.c_[c["x"], c["y"], c["z"]][o], np.c_[c["qx"], c["qy"], c["qz"], c["qw"]][o])
+p1, q1 = load(sys.argv[2]); p2, q2 = load(sys.argv[3])
+dp = np.linalg.norm(p1 - p2, axis=1)
+da = np.degrees((Rotation.from_quat(q1) * Rotation.from_quat(q2).inv()).magnitude())
+for name, v in (("position", dp), ("angle_deg", da)):
+    want = {"mean": v.mean(), "sd": v.std(ddof=1), "median": np.median(v), "max": v.max()}
+    for k, w in want.items():
+        assert abs(d[name][k] - w) <= 1e-6 * max(1.0, abs(w)), (name, k, d[name][k], w)
+PYEOF
 
 # Test points at random lattice places and orientations, for tcal-eval.
 out=$(person --seed 13 -- "$ACQ" test --unix "$SOCK" --points 20 --seed 5 --grid 7x5x3 --spacing 4.1 \
