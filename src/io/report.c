@@ -161,7 +161,15 @@ static view view_make(double xlo, double xhi, double ylo, double yhi, int W, int
 static double vx(const view *v, double x) { return v->pad + (x - v->x0) * v->sx; }
 static double vy(const view *v, double y) { return v->pad + (v->y0 - y) * v->sy; }
 
+static void svg_open_log(FILE *f, const view *v, const char *title, const char *xl, const char *yl, int logy);
+
 static void svg_open(FILE *f, const view *v, const char *title, const char *xl, const char *yl)
+{
+    svg_open_log(f, v, title, xl, yl, 0);
+}
+
+/* logy: the y coordinates are log10 of the values; label the axis with the values. */
+static void svg_open_log(FILE *f, const view *v, const char *title, const char *xl, const char *yl, int logy)
 {
     fprintf(f, "<figure><svg xmlns=\"http://www.w3.org/2000/svg\" width=\"%d\" height=\"%d\" viewBox=\"0 0 %d %d\">\n",
             v->W, v->H, v->W, v->H);
@@ -175,8 +183,21 @@ static void svg_open(FILE *f, const view *v, const char *title, const char *xl, 
     fprintf(f, "<text x=\"%d\" y=\"%d\" class=\"a\" text-anchor=\"end\">%.3g</text>", v->W - v->pad, v->H - v->pad + 14,
             xhi);
     fprintf(f, "<text x=\"%d\" y=\"%d\" class=\"a\" text-anchor=\"middle\">%s</text>\n", v->W / 2, v->H - v->pad + 26, xl);
-    fprintf(f, "<text x=\"%d\" y=\"%d\" class=\"a\" text-anchor=\"end\">%.3g</text>", v->pad - 3, v->H - v->pad, ylo);
-    fprintf(f, "<text x=\"%d\" y=\"%d\" class=\"a\" text-anchor=\"end\">%.3g</text>", v->pad - 3, v->pad + 9, yhi);
+    if (logy) {
+        /* decade grid lines */
+        for (int e = (int)ceil(ylo); e <= (int)floor(yhi); e++) {
+            double y = v->pad + (v->y0 - e) * v->sy;
+            fprintf(f, "<line x1=\"%d\" y1=\"%.1f\" x2=\"%d\" y2=\"%.1f\" stroke=\"#ddd\"/>", v->pad, y,
+                    v->W - v->pad, y);
+            fprintf(f, "<text x=\"%d\" y=\"%.1f\" class=\"a\" text-anchor=\"end\">%g</text>\n", v->pad - 3, y + 4,
+                    pow(10, e));
+        }
+    } else {
+        fprintf(f, "<text x=\"%d\" y=\"%d\" class=\"a\" text-anchor=\"end\">%.3g</text>", v->pad - 3,
+                v->H - v->pad, ylo);
+        fprintf(f, "<text x=\"%d\" y=\"%d\" class=\"a\" text-anchor=\"end\">%.3g</text>", v->pad - 3, v->pad + 9,
+                yhi);
+    }
     fprintf(f, "<text x=\"10\" y=\"%d\" class=\"a\" transform=\"rotate(-90 10 %d)\" text-anchor=\"middle\">%s</text>\n",
             v->H / 2, v->H / 2, yl);
 }
@@ -333,19 +354,29 @@ static void fig_test_errors(FILE *f, const tc_eval *ev, int ori, const char *uni
         }
         order[j] = t;
     }
-    double ymax = 0;
+    /* log scale: level 1 is an order of magnitude above the rest */
+    double ymax = 0, ymin = INFINITY;
     for (int r = 0; r < ev->nrows; r++)
-        for (int i = 0; i < n; i++)
-            ymax = fmax(ymax, ori ? ev->row[r].oe[i] : ev->row[r].pe[i]);
-    view vw = view_make(0, n - 1, 0, ymax, 1300, 380, 0);
-    char yl[48];
-    snprintf(yl, sizeof yl, ori ? "orientation error (deg)" : "position error (%s)", units);
-    svg_open(f, &vw, ori ? "Orientation error per test point" : "Position error per test point",
-             "test point (sorted by level-1 error)", yl);
+        for (int i = 0; i < n; i++) {
+            double e = ori ? ev->row[r].oe[i] : ev->row[r].pe[i];
+            ymax = fmax(ymax, e);
+            if (e > 0)
+                ymin = fmin(ymin, e);
+        }
+    if (!(ymax > 0))
+        ymax = 1;
+    if (!(ymin < ymax))
+        ymin = ymax / 10;
+    double floor_v = ymin;
+    view vw = view_make(0, n - 1, log10(floor_v), log10(ymax), 1300, 380, 0);
+    char yl[64];
+    snprintf(yl, sizeof yl, ori ? "orientation error (deg, log)" : "position error (%s, log)", units);
+    svg_open_log(f, &vw, ori ? "Orientation error per test point" : "Position error per test point",
+                 "test point (sorted by level-1 error)", yl, 1);
     for (int r = 0; r < ev->nrows; r++) {
         polyline_begin(f, palette[r % NPAL], r < 2 ? 1.6 : 1.1);
         for (int i = 0; i < n; i++)
-            polyline_pt(f, &vw, i, ori ? ev->row[r].oe[order[i]] : ev->row[r].pe[order[i]]);
+            polyline_pt(f, &vw, i, log10(fmax(floor_v, ori ? ev->row[r].oe[order[i]] : ev->row[r].pe[order[i]])));
         polyline_end(f);
     }
     for (int r = 0; r < ev->nrows; r++)
@@ -363,9 +394,12 @@ static void fig_cdf(FILE *f, const tc_eval *ev, int ori, const char *units)
     double *v = malloc((size_t)n * sizeof *v);
     if (!v)
         return;
+    /* Scale to the models' tails; level 1 (row 0) runs off the right edge. */
     double xmax = 0;
-    for (int r = 0; r < ev->nrows; r++)
+    for (int r = 1; r < ev->nrows; r++)
         xmax = fmax(xmax, ori ? ev->row[r].ori.p95 : ev->row[r].pos.p95);
+    if (!(xmax > 0))
+        xmax = 1;
     view vw = view_make(0, xmax * 1.1, 0, 1, 640, 380, 0);
     char xl[48];
     snprintf(xl, sizeof xl, ori ? "orientation error (deg)" : "position error (%s)", units);
@@ -393,7 +427,7 @@ static void fig_cdf(FILE *f, const tc_eval *ev, int ori, const char *units)
                 vw.W - vw.pad - 100, vw.H - vw.pad - 12 - 14 * (ev->nrows - 1 - r), palette[r % NPAL],
                 vw.W - vw.pad - 84, vw.H - vw.pad - 7 - 14 * (ev->nrows - 1 - r), ev->row[r].name);
     }
-    svg_close(f, "x axis up to 1.1 &#215; the largest p95 (the max is in the tables)");
+    svg_close(f, "x axis up to 1.1 &#215; the largest p95 after level 1 (level 1 runs off the edge; the max is in the tables)");
     free(v);
 }
 
