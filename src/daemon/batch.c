@@ -1,10 +1,16 @@
 /* batch — encode a frame once, fan it out by copy. */
 #include "daemon/batch.h"
 
+#include "daemon/timing.h"
+
 #include <string.h>
 
+/* Every published frame passes here, so the optional timing (timing.h) is stamped here:
+ * encode start and end, and each subscriber's copy (its write follows at once). */
 int tcd_batch_encode(tcd_batch *b, const tcw_pose *poses, int n)
 {
+    tcd_timing_from_env();
+    int64_t enc0 = tcd_timing_global ? tcd_timing_now() : 0;
     if (n < 0 || n > TCD_BATCH_MAX)
         return TCW_ERR_ARG;
     b->n = 0;
@@ -30,6 +36,8 @@ int tcd_batch_encode(tcd_batch *b, const tcw_pose *poses, int n)
         }
     }
     b->n = n;
+    if (tcd_timing_global && n > 0)
+        tcd_timing_frame(tcd_timing_global, poses[0].t_mono_ns, enc0, tcd_timing_now(), n);
     return TCW_OK;
 }
 
@@ -48,5 +56,7 @@ size_t tcd_batch_copy(const tcd_batch *b, int v, int first, int count, uint8_t *
     memcpy(dst, src, len);
     for (int i = first; i < first + count; i++)
         tcd_put_be32(dst + (b->off[v][i] - b->off[v][first]) + 8, (*seq)++);
+    if (tcd_timing_global)
+        tcd_timing_copy(tcd_timing_global, tcd_timing_now());
     return len;
 }
