@@ -3,7 +3,7 @@
  * grid point; the LUT equals the level-3 model at its own lattice points; every model
  * survives a blob round trip bit for bit; the default stays the paper's levels until a model
  * is selected, and the selection is stored; models not built are refused; the polynomial
- * caps its powers per axis; no model allocates per sample. */
+ * caps its powers per axis; no model allocates per sample (counting malloc). */
 #include <check.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -14,6 +14,34 @@
 #include "trackcal/calib.h"
 
 #define H 4.1
+
+/* ---- allocation counting (glibc): tc_calib_apply must not allocate, whatever the model ---- */
+#if defined(__GLIBC__) && !defined(__SANITIZE_ADDRESS__) && !defined(__SANITIZE_THREAD__)
+#define COUNT_ALLOCS 1
+extern void *__libc_malloc(size_t n);
+extern void *__libc_calloc(size_t n, size_t m);
+extern void *__libc_realloc(void *p, size_t n);
+static volatile int counting;
+static volatile long nallocs;
+void *malloc(size_t n)
+{
+    if (counting)
+        nallocs++;
+    return __libc_malloc(n);
+}
+void *calloc(size_t n, size_t m)
+{
+    if (counting)
+        nallocs++;
+    return __libc_calloc(n, m);
+}
+void *realloc(void *p, size_t n)
+{
+    if (counting)
+        nallocs++;
+    return __libc_realloc(p, n);
+}
+#endif
 
 static const int exact_models[] = {TC_MODEL_RBF_MQ, TC_MODEL_RBF_TPS, TC_MODEL_CURVGRID, TC_MODEL_BAKED};
 
@@ -299,6 +327,39 @@ START_TEST(poly_caps_powers)
 }
 END_TEST
 
+START_TEST(no_allocation_per_sample)
+{
+#ifdef COUNT_ALLOCS
+    synth s;
+    synth_init(&s, 5, 4, 3);
+    tc_calib *c = build_all(&s, 2);
+    unsigned seed = 5;
+    tc_pose in[64];
+    for (int i = 0; i < 64; i++)
+        in[i] = random_pose(&s, &seed);
+    in[0].p = tc_v3(900, 0, 0); /* outside too */
+    tc_apply_options ao;
+    tc_apply_options_default(c, &ao);
+    long before = nallocs;
+    counting = 1;
+    double acc = 0;
+    for (int m = TC_MODEL_LEVELS; m < TC_MODEL_COUNT; m++) {
+        ao.model = m;
+        for (int i = 0; i < 64; i++) {
+            tc_result r;
+            tc_calib_apply(c, &ao, &in[i], &r);
+            acc += r.pose.p.x;
+        }
+    }
+    counting = 0;
+    ck_assert(isfinite(acc));
+    ck_assert_int_eq(nallocs - before, 0);
+    tc_calib_destroy(c);
+    synth_fini(&s);
+#endif
+}
+END_TEST
+
 int main(void)
 {
     Suite *s = suite_create("models");
@@ -310,6 +371,7 @@ int main(void)
     tcase_add_test(tc, default_is_levels);
     tcase_add_test(tc, level_two_and_one_under_models);
     tcase_add_test(tc, poly_caps_powers);
+    tcase_add_test(tc, no_allocation_per_sample);
     suite_add_tcase(s, tc);
     SRunner *sr = srunner_create(s);
     srunner_run_all(sr, CK_NORMAL);
