@@ -228,6 +228,24 @@ START_TEST(bad_journals)
 }
 END_TEST
 
+START_TEST(metadata_control_characters)
+{
+    /* a CR inside a metadata value (not at the line end) must not make an unwritable header */
+    const char *t = "# grid: 2x2x2\n# source: a\rb\tc\n"
+                    "i,j,k,x_correct,y_correct,z_correct,x,y,z,qw,qx,qy,qz,n,sd_pos,sd_angle_deg\n";
+    tc_acqlog log;
+    char err[256], buf[1024];
+    ck_assert_msg(tc_acqlog_parse(t, strlen(t), "j", &log, err, sizeof err) == 0, "%s", err);
+    ck_assert_str_eq(log.meta.source, "a?b?c");
+    ck_assert_int_gt(tc_acqlog_format_header(&log.meta, buf, sizeof buf), 0);
+    tc_acqlog_fini(&log);
+    const char *u = "# grid: 2x2x2\n# units: i\rn\n"
+                    "i,j,k,x_correct,y_correct,z_correct,x,y,z,qw,qx,qy,qz,n,sd_pos,sd_angle_deg\n";
+    ck_assert_int_eq(tc_acqlog_parse(u, strlen(u), "j", &log, err, sizeof err), -1);
+    ck_assert_ptr_nonnull(strstr(err, "j:2: units"));
+}
+END_TEST
+
 START_TEST(set_meta_replace_and_insert)
 {
     const char *g = "# units: in\n# q_correct: 1,0,0,0\n# samples: 5\ni,j,k\n1,2,3\n# q_correct: later\n";
@@ -391,6 +409,7 @@ static Suite *suite(void)
     tcase_add_test(t, redo_supersedes);
     tcase_add_test(t, complete_grid_reads_back);
     tcase_add_test(t, bad_journals);
+    tcase_add_test(t, metadata_control_characters);
     tcase_add_test(t, set_meta_replace_and_insert);
     suite_add_tcase(s, t);
     t = tcase_create("plan");

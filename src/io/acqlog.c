@@ -55,6 +55,14 @@ static int parse_dims(const char *s, int dim[3])
     return 0;
 }
 
+static int has_control(const char *s)
+{
+    for (; *s; s++)
+        if ((unsigned char)*s < 0x20 || *s == 0x7f)
+            return 1;
+    return 0;
+}
+
 static int meta_line(const tc_csv *csv, const char *key)
 {
     for (int m = csv->nmeta - 1; m >= 0; m--)
@@ -102,6 +110,11 @@ int tc_acqlog_parse(const char *text, size_t len, const char *name, tc_acqlog *l
         goto fail;
     }
     const char *u = tc_csv_meta_get(&csv, "units");
+    if (u && (strlen(u) >= sizeof log->meta.units || has_control(u))) {
+        seterr(err, errlen, "%s:%d: units: expected a short name (at most %d printable characters)",
+               name, meta_line(&csv, "units"), (int)sizeof log->meta.units - 1);
+        goto fail;
+    }
     snprintf(log->meta.units, sizeof log->meta.units, "%s", u ? u : "");
     const char *qc = tc_csv_meta_get(&csv, "q_correct");
     if (qc) {
@@ -122,8 +135,12 @@ int tc_acqlog_parse(const char *text, size_t len, const char *name, tc_acqlog *l
         }
         log->meta.samples = (int)v;
     }
+    /* free text: kept printable so the header can be written again */
     const char *src = tc_csv_meta_get(&csv, "source");
     snprintf(log->meta.source, sizeof log->meta.source, "%s", src ? src : "");
+    for (char *c = log->meta.source; *c; c++)
+        if ((unsigned char)*c < 0x20 || *c == 0x7f)
+            *c = '?';
     const int *dim = log->meta.dim;
     log->npoints = dim[0] * dim[1] * dim[2];
     log->point = calloc((size_t)log->npoints, sizeof *log->point);
@@ -199,10 +216,10 @@ void tc_acqlog_fini(tc_acqlog *log)
     log->last_slot = -1;
 }
 
-/* Metadata text must stay on its line. */
+/* Metadata text must stay on its line (and read back the same). */
 static int one_line(const char *s)
 {
-    return strpbrk(s, "\r\n") == NULL;
+    return !has_control(s);
 }
 
 int tc_acqlog_format_header(const tc_acqlog_meta *m, char *buf, size_t cap)
