@@ -421,6 +421,77 @@ START_TEST(test_random_text)
 }
 END_TEST
 
+/* [vrpn] and [igtl]: off by default, [HOST:]PORT forms, names, units, conflicts. */
+START_TEST(test_vrpn_igtl_keys)
+{
+    tcd_config c;
+    ck_assert_int_eq(parse("", &c), 0);
+    ck_assert_str_eq(c.vrpn_host, "");
+    ck_assert_str_eq(c.igtl_host, "");
+    ck_assert_str_eq(c.vrpn_tracker, "Tracker0");
+    ck_assert_str_eq(c.igtl_units, "mm");
+    char name[32];
+    tcd_igtl_device_name(&c, 1, name, sizeof name);
+    ck_assert_str_eq(name, "Sensor1ToTracker");
+
+    ck_assert_int_eq(parse("[vrpn]\nvrpn = 3883\nvrpn_tracker = Flock_1.a\n[igtl]\nigtl = 0.0.0.0:18945\n"
+                           "igtl_device_names = ProbeToTracker, ,StylusToTracker\nigtl_units = in\n", &c), 0);
+    ck_assert_str_eq(c.vrpn_host, "127.0.0.1"); /* a bare port stays on loopback */
+    ck_assert_int_eq(c.vrpn_port, 3883);
+    ck_assert_str_eq(c.vrpn_tracker, "Flock_1.a");
+    ck_assert_str_eq(c.igtl_host, "0.0.0.0");
+    ck_assert_int_eq(c.igtl_port, 18945);
+    ck_assert_str_eq(c.igtl_units, "in");
+    ck_assert_int_eq(c.nigtl_names, 3);
+    tcd_igtl_device_name(&c, 1, name, sizeof name);
+    ck_assert_str_eq(name, "ProbeToTracker");
+    tcd_igtl_device_name(&c, 2, name, sizeof name); /* empty entry: the default */
+    ck_assert_str_eq(name, "Sensor2ToTracker");
+    tcd_igtl_device_name(&c, 3, name, sizeof name);
+    ck_assert_str_eq(name, "StylusToTracker");
+    tcd_igtl_device_name(&c, 4, name, sizeof name);
+    ck_assert_str_eq(name, "Sensor4ToTracker");
+
+    ck_assert_int_eq(parse("vrpn = on\nigtl = on\n", &c), 0); /* top level, default ports */
+    ck_assert_int_eq(c.vrpn_port, 3883);
+    ck_assert_int_eq(c.igtl_port, 18944);
+    ck_assert_int_eq(parse("vrpn = localhost:4000\nigtl = none\n", &c), 0);
+    ck_assert_str_eq(c.vrpn_host, "127.0.0.1");
+    ck_assert_str_eq(c.igtl_host, "");
+
+    static const char *const bad[] = {
+        "vrpn = 0\n", "vrpn = 70000\n", "vrpn = port\n", "vrpn = -5\n", "vrpn = host.example:3883\n",
+        "igtl = 1.2.3:5\n", "vrpn_tracker = Tracker 0\n", "vrpn_tracker = Tracker0@host\n",
+        "igtl_units = cm\n", "igtl_device_names = ABCDEFGHIJKLMNOPQRSTU\n", "igtl_device_names = a b\n",
+        "igtl_device_names = 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15\n", "vrpn_max_clients = 0\n",
+        "igtl_max_clients = 1000\n", "[igtl]\nvrpn = 3883\n",
+    };
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        ck_assert_msg(parse(bad[i], &c) == -1, "accepted: %s", bad[i]);
+        ck_assert_msg(err_line() >= 1, "no line in '%s' for %s", err, bad[i]);
+    }
+    /* Cross checks: one port for both servers, VRPN's UDP on the native UDP port. */
+    ck_assert_int_eq(parse("vrpn = 5000\nigtl = 5000\n", &c), -1);
+    ck_assert_ptr_nonnull(strstr(err, "both on port 5000"));
+    ck_assert_int_eq(parse("vrpn = 3884\n", &c), -1);
+    ck_assert_ptr_nonnull(strstr(err, "UDP port 3884"));
+    /* Either server alone is an output. */
+    ck_assert_int_eq(parse("[unix]\nsocket = none\n[udp]\nlisten = none\n[igtl]\nigtl = 18944\n", &c), 0);
+    ck_assert_int_eq(parse("[unix]\nsocket = none\n[udp]\nlisten = none\n[vrpn]\nvrpn = 3883\n", &c), 0);
+}
+END_TEST
+
+START_TEST(test_units)
+{
+    ck_assert(tcd_units_metres("in") == 0.0254);
+    ck_assert(tcd_units_metres("mm") == 0.001);
+    ck_assert(tcd_units_metres("m") == 1.0);
+    ck_assert(tcd_units_metres("cm") == 0.01);
+    ck_assert(tcd_units_metres("furlong") < 0);
+    ck_assert(tcd_units_metres("") < 0);
+}
+END_TEST
+
 static Suite *config_suite(void)
 {
     Suite *s = suite_create("config");
@@ -436,6 +507,8 @@ static Suite *config_suite(void)
     tcase_add_test(tc, test_cidr_match);
     tcase_add_test(tc, test_shipped_example);
     tcase_add_test(tc, test_random_text);
+    tcase_add_test(tc, test_vrpn_igtl_keys);
+    tcase_add_test(tc, test_units);
     suite_add_tcase(s, tc);
     return s;
 }

@@ -226,10 +226,17 @@ double tcd_units_metres(const char *units)
 
 void tcd_igtl_device_name(const tcd_config *cfg, int sensor, char *buf, size_t len)
 {
-    if (sensor >= 1 && sensor <= cfg->nigtl_names && cfg->igtl_names[sensor - 1][0])
-        snprintf(buf, len, "%s", cfg->igtl_names[sensor - 1]);
-    else
+    if (len == 0)
+        return;
+    if (sensor >= 1 && sensor <= cfg->nigtl_names && sensor <= TCD_MAX_SENSORS && cfg->igtl_names[sensor - 1][0]) {
+        size_t l = strnlen(cfg->igtl_names[sensor - 1], TCD_IGTL_NAME_MAX);
+        if (l >= len)
+            l = len - 1;
+        memcpy(buf, cfg->igtl_names[sensor - 1], l);
+        buf[l] = '\0';
+    } else {
         snprintf(buf, len, "Sensor%dToTracker", sensor);
+    }
 }
 
 /* VRPN device names are looked up as NAME@host: letters, digits, '_', '-', '.'. */
