@@ -149,6 +149,21 @@ int main(int argc, char **argv)
         printf("smallest N meeting median <= 1.10 x level 3 and cost <= 1.5 x level 2: %d\n", pick);
     else
         printf("no N up to %d meets both targets\n", maxn);
+
+    /* Every model at its defaults, for the cost column of the README. */
+    o.models = TC_MODELS_ALL;
+    o.bake = 0;
+    tc_calib *all;
+    if (tc_calib_build(&gf.grid, &o, &all, NULL) != TC_OK) {
+        fprintf(stderr, "bench_bake: build with every model failed\n");
+        return 1;
+    }
+    printf("\nevery model (defaults): median position error, ns/sample\n");
+    for (int m = TC_MODEL_LEVELS; m < TC_MODEL_COUNT; m++) {
+        double med, ns = measure(all, m, 3, &tf, reps, &med);
+        printf("%-9s %8.5f %9.1f  %5.2f x level 2\n", tc_model_name(m), med, ns, ns / c2);
+    }
+    tc_calib_destroy(all);
     tc_calib_destroy(base);
     tc_gridfile_fini(&gf);
     tc_testfile_fini(&tf);
