@@ -8,7 +8,6 @@
 #include "proto/igtl_wire.h"
 
 #include <errno.h>
-#include <netinet/tcp.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -216,8 +215,7 @@ static void accept_clients(tcd_igtlout *g)
             tcd_err("igtl: out of memory for a client");
             return;
         }
-        int one = 1;
-        setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+        tcd_tcp_client_setup(fd);
         c->fd = fd;
         c->id = ++g->next_id;
         c->peer = peer;

@@ -91,6 +91,13 @@ int tcd_tcp_listen(const char *host, int port, int *out_fd, char *err, size_t er
     return 0;
 }
 
+void tcd_tcp_client_setup(int fd)
+{
+    int one = 1, sndbuf = 64 * 1024;
+    setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one);
+    setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &sndbuf, sizeof sndbuf);
+}
+
 int tcd_peer_allowed(const tcd_config *cfg, const struct sockaddr_in *a)
 {
     uint32_t ip = ntohl(a->sin_addr.s_addr);

@@ -28,6 +28,10 @@ int tcd_outq_flush(tcd_outq *q, int fd);
 
 /* Nonblocking, close-on-exec listener on host:port (IPv4, SO_REUSEADDR). */
 int tcd_tcp_listen(const char *host, int port, int *out_fd, char *err, size_t errlen);
+/* A new client socket: TCP_NODELAY (one write per frame, send it now) and a fixed 64 KiB
+ * kernel send buffer, so that a client that stops reading fills our bounded queue within
+ * about a second instead of hiding behind megabytes of autotuned kernel buffer. */
+void tcd_tcp_client_setup(int fd);
 /* Loopback, or inside the configured allow list ([udp] allow). */
 int tcd_peer_allowed(const tcd_config *cfg, const struct sockaddr_in *a);
 /* "a.b.c.d:port" */

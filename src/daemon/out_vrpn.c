@@ -9,7 +9,6 @@
 
 #include <arpa/inet.h>
 #include <errno.h>
-#include <netinet/tcp.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -139,8 +138,7 @@ static vclient *client_new(tcd_vrpnout *v, int fd, const struct sockaddr_in *pee
         tcd_err("vrpn: out of memory for a client");
         return NULL;
     }
-    int one = 1;
-    setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof one); /* one write per frame: send it now */
+    tcd_tcp_client_setup(fd);
     c->fd = fd;
     c->id = ++v->next_id;
     c->state = state;
