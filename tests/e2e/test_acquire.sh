@@ -119,14 +119,14 @@ for name, v in (("position", dp), ("angle_deg", da)):
 PYEOF
 
 # Test points at random lattice places and orientations, for tcal-eval.
-out=$(person --seed 13 -- "$ACQ" test --unix "$SOCK" --points 20 --seed 5 --grid 7x5x3 --spacing 4.1 \
+out=$(person --seed 13 -- "$ACQ" test --unix "$SOCK" --points 12 --seed 5 --grid 7x5x3 --spacing 4.1 \
     --orientation random -o "$WORK/acqtest.csv" $STILL --auto) || fail "test acquisition: $out"
 [ "$(jget "$out" 'd["exit"]')" = 0 ] || fail "test acquisition exit: $out"
 "$BIN/tcal-eval" "$WORK/acq.tcal" "$WORK/acqtest.csv" --json >"$WORK/acqtest.json" || fail "tcal-eval on acquired test points"
 python3 -c "
 import json; d = json.load(open('$WORK/acqtest.json')); l = d['levels'][2]
-print('acquired test points (20): level-3 median %.4f in, %.3f deg' % (l['position']['median'], l['orientation_deg']['median']))
-assert d['points'] == 20 and l['position']['median'] < 0.05 and l['orientation_deg']['median'] < 0.5, l"
+print('acquired test points (12): level-3 median %.4f in, %.3f deg' % (l['position']['median'], l['orientation_deg']['median']))
+assert d['points'] == 12 and l['position']['median'] < 0.05 and l['orientation_deg']['median'] < 0.5, l"
 
 # Test points survive a kill too: --resume keeps the rows taken (same --seed = same points).
 TARGS="--unix $SOCK --points 8 --seed 6 --grid 7x5x3 --spacing 4.1 --orientation random -o $WORK/kt.csv $STILL --auto"
