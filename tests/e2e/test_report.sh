@@ -69,10 +69,12 @@ FLAGS[${#FLAGS[@]}-1]=--user-data-dir="$PROFILE2"
 if grep -E "Uncaught|ERROR:CONSOLE|CONSOLE\(" "$W/chr.log"; then fail "console errors while rendering"; fi
 python3 - "$W/out.png" <<'PY' || fail "the screenshot looks blank"
 import sys, zlib, struct
-# Minimal PNG decoder (8-bit RGB/RGBA, non-interlaced): what Chromium writes.
+import numpy as np
+# Minimal PNG decoder (8-bit RGB/RGBA, non-interlaced: what Chromium writes); None/Sub/Up
+# rows in numpy, Average/Paeth rows pixel by pixel.
 data = open(sys.argv[1], "rb").read()
 assert data[:8] == b"\x89PNG\r\n\x1a\n"
-pos, idat, w = 8, b"", 0
+pos, idat = 8, b""
 while pos < len(data):
     n, typ = struct.unpack(">I4s", data[pos:pos + 8])
     body = data[pos + 8:pos + 8 + n]
@@ -83,31 +85,37 @@ while pos < len(data):
     elif typ == b"IDAT":
         idat += body
     pos += 12 + n
-raw = zlib.decompress(idat)
-stride = w * bpp
-prev = bytearray(stride)
-colours, nonwhite, total = set(), 0, 0
+raw = np.frombuffer(zlib.decompress(idat), dtype=np.uint8).reshape(h, w * bpp + 1)
+img = np.zeros((h, w * bpp), dtype=np.uint8)
+prev = np.zeros(w * bpp, dtype=np.uint8)
 for y in range(h):
-    f = raw[y * (stride + 1)]
-    line = bytearray(raw[y * (stride + 1) + 1:(y + 1) * (stride + 1)])
-    for x in range(stride):
-        a = line[x - bpp] if x >= bpp else 0
-        b = prev[x]
-        c = prev[x - bpp] if x >= bpp else 0
-        if f == 1: line[x] = (line[x] + a) & 255
-        elif f == 2: line[x] = (line[x] + b) & 255
-        elif f == 3: line[x] = (line[x] + (a + b) // 2) & 255
-        elif f == 4:
-            p = a + b - c; pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
-            line[x] = (line[x] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
-    prev = line
-    if y % 3 == 0:
-        for x in range(0, w, 3):
-            px = bytes(line[x * bpp:x * bpp + 3])
-            colours.add(px); total += 1
-            nonwhite += px != b"\xff\xff\xff"
-frac = nonwhite / total
-print("screenshot %dx%d: %d colours, %.1f%% non-white" % (w, h, len(colours), 100 * frac))
-sys.exit(0 if len(colours) >= 20 and frac > 0.03 else 1)
+    f, line = raw[y, 0], raw[y, 1:]
+    if f == 0:
+        cur = line.copy()
+    elif f == 1:
+        cur = (np.cumsum(line.reshape(w, bpp).astype(np.int64), axis=0) % 256).astype(np.uint8).reshape(-1)
+    elif f == 2:
+        cur = line + prev
+    else:
+        cur = bytearray(line.tobytes())
+        pv = prev.tobytes()
+        for x in range(w * bpp):
+            a = cur[x - bpp] if x >= bpp else 0
+            b = pv[x]
+            if f == 3:
+                cur[x] = (cur[x] + (a + b) // 2) & 255
+            else:
+                c = pv[x - bpp] if x >= bpp else 0
+                p = a + b - c
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
+                cur[x] = (cur[x] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
+        cur = np.frombuffer(bytes(cur), dtype=np.uint8)
+    img[y] = cur
+    prev = img[y]
+px = img.reshape(h, w, bpp)[:, :, :3].reshape(-1, 3)
+colours = len(np.unique(px[::7], axis=0))
+frac = float(np.mean(np.any(px != 255, axis=1)))
+print("screenshot %dx%d: %d colours, %.1f%% non-white" % (w, h, colours, 100 * frac))
+sys.exit(0 if colours >= 20 and frac > 0.03 else 1)
 PY
 echo "ok"
