@@ -322,6 +322,10 @@ int main(int argc, char **argv)
     size_t size;
     if (tc_calfile_save(output, cal, &prov, &id, &size, err, sizeof err) != TC_OK) {
         fprintf(stderr, "tcal-build: %s\n", err);
+        if (selected) {
+            tc_eval_fini(&ev);
+            tc_testfile_fini(&tf);
+        }
         tc_calib_destroy(cal);
         tc_gridfile_fini(&gf);
         return EXIT_DATA;
