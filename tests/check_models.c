@@ -360,6 +360,116 @@ START_TEST(no_allocation_per_sample)
 }
 END_TEST
 
+/* CRC-32 (IEEE), bitwise: independent of the blob writer's table. */
+static uint32_t crc32_bitwise(const uint8_t *p, size_t n)
+{
+    uint32_t c = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; i++) {
+        c ^= p[i];
+        for (int k = 0; k < 8; k++)
+            c = c & 1 ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+    }
+    return c ^ 0xFFFFFFFFu;
+}
+
+/* Hostile model sections: mutated bytes past the level sections, CRC fixed up so the
+ * parser itself is exercised. Every load must fail cleanly or give a calibration that
+ * applies without crashing. */
+START_TEST(mutated_model_sections)
+{
+    synth s;
+    synth_init(&s, 4, 3, 3);
+    tc_calib *c = build_all(&s, 2);
+    tc_calib_select_model(c, TC_MODEL_LUT, "x");
+    uint8_t *buf;
+    size_t len;
+    ck_assert_int_eq(tc_calib_save(c, NULL, &buf, &len), TC_OK);
+    /* the first model section (MOPT) starts after REPT; find its tag */
+    size_t start = 0;
+    for (size_t i = 24; i + 4 < len; i++)
+        if (memcmp(buf + i, "MOPT", 4) == 0) {
+            start = i;
+            break;
+        }
+    ck_assert_uint_gt(start, 0);
+    uint8_t *m = malloc(len);
+    unsigned seed = 99;
+    int loaded = 0, refused = 0;
+    for (int t = 0; t < 300; t++) {
+        memcpy(m, buf, len);
+        int nflip = 1 + rand_r(&seed) % 4;
+        for (int f = 0; f < nflip; f++) {
+            size_t at = start + (size_t)rand_r(&seed) % (len - 4 - start);
+            /* mostly the section headers and small fields, sometimes anywhere */
+            if (rand_r(&seed) % 2)
+                at = start + (size_t)rand_r(&seed) % 64;
+            m[at] = (uint8_t)rand_r(&seed);
+        }
+        uint32_t crc = crc32_bitwise(m, len - 4);
+        for (int i = 0; i < 4; i++)
+            m[len - 4 + i] = (uint8_t)(crc >> (8 * i));
+        tc_calib *d = NULL;
+        char err[256];
+        if (tc_calib_load(m, len, &d, NULL, err, sizeof err) != TC_OK) {
+            ck_assert_ptr_null(d);
+            ck_assert(err[0] != 0);
+            refused++;
+            continue;
+        }
+        loaded++;
+        for (int md = TC_MODEL_DEFAULT; md < TC_MODEL_COUNT; md++) {
+            if (md && !(tc_calib_models(d) & TC_MODEL_BIT(md)))
+                continue;
+            tc_pose in = {s.tracked[t % 36], s.q[t % 36]};
+            tc_apply_options ao;
+            tc_apply_options_default(d, &ao);
+            ao.model = md;
+            tc_result r;
+            ck_assert_int_eq(tc_calib_apply(d, &ao, &in, &r), TC_OK);
+        }
+        tc_calib_destroy(d);
+    }
+    ck_assert_int_gt(refused, 50);
+    free(m);
+    free(buf);
+    tc_calib_destroy(c);
+    synth_fini(&s);
+}
+END_TEST
+
+/* Edge grids: 2x2x2 (no interior plane for the shape choice, one cell) and position only. */
+START_TEST(small_and_position_only_grids)
+{
+    synth s;
+    synth_init(&s, 2, 2, 2);
+    tc_calib *c = build_all(&s, 2);
+    ck_assert_uint_eq(tc_calib_models(c), TC_MODELS_ALL);
+    for (size_t e = 0; e < sizeof exact_models / sizeof exact_models[0]; e++)
+        for (int v = 0; v < 8; v++) {
+            tc_pose in = {s.tracked[v], s.q[v]};
+            tc_result r = apply(c, exact_models[e], 3, in);
+            ck_assert_msg(tc_v3_norm(tc_v3_sub(r.pose.p, s.correct[v])) < 1e-9, "%s node %d",
+                          tc_model_name(exact_models[e]), v);
+        }
+    tc_calib_destroy(c);
+    synth_fini(&s);
+
+    synth_init(&s, 5, 4, 3);
+    s.g.q_tracked = NULL;
+    c = build_all(&s, 2);
+    for (int m = TC_MODEL_LEVELS; m < TC_MODEL_COUNT; m++)
+        for (int v = 0; v < 60; v += 7) {
+            tc_pose in = {s.tracked[v], tc_q_normalize(tc_q(0.3, 0.5, -0.1, 0.8))};
+            tc_result r = apply(c, m, 3, in), r1 = apply(c, m, 1, in);
+            ck_assert(r.flags & TC_FLAG_NO_ORIENTATION);
+            /* no orientation data: q is level 1's, untouched by the model */
+            ck_assert(memcmp(&r.pose.q, &r1.pose.q, sizeof r.pose.q) == 0);
+        }
+    tc_calib_destroy(c);
+    synth_fini(&s);
+}
+END_TEST
+
 int main(void)
 {
     Suite *s = suite_create("models");
@@ -372,6 +482,8 @@ int main(void)
     tcase_add_test(tc, level_two_and_one_under_models);
     tcase_add_test(tc, poly_caps_powers);
     tcase_add_test(tc, no_allocation_per_sample);
+    tcase_add_test(tc, small_and_position_only_grids);
+    tcase_add_test(tc, mutated_model_sections);
     suite_add_tcase(s, tc);
     SRunner *sr = srunner_create(s);
     srunner_run_all(sr, CK_NORMAL);
