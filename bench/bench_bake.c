@@ -125,6 +125,17 @@ int main(int argc, char **argv)
     printf("model      median    / L3   ns/sample   / L2   |b-L3|/L3   tets\n");
     printf("level-2  %8.5f  %6.3f  %9.1f  %6.2f\n", m2, m2 / m3, c2, 1.0);
     printf("level-3  %8.5f  %6.3f  %9.1f  %6.2f\n", m3, 1.0, c3, c3 / c2);
+    /* Level 2 with one tetrahedrization: the baked mesh has one, level 2's default two. */
+    {
+        tc_build_options oa = o;
+        oa.tets = TC_TETS_A;
+        tc_calib *ca;
+        if (tc_calib_build(&gf.grid, &oa, &ca, NULL) == TC_OK) {
+            double ma, cA = measure(ca, TC_MODEL_LEVELS, 2, &tf, reps, &ma);
+            printf("level-2A %8.5f  %6.3f  %9.1f  %6.2f   (tetrahedrization A only)\n", ma, ma / m3, cA, cA / c2);
+            tc_calib_destroy(ca);
+        }
+    }
     int pick = 0;
     for (int n = 1; n <= maxn; n++) {
         o.models = TC_MODEL_BIT(TC_MODEL_BAKED);
