@@ -69,6 +69,11 @@ def subscriber(a):
             if not d:
                 break
             app((t, d))
+            if a.kind == "udp" and len(d) == 28 and d[4:6] == b"\x02\x02":
+                # A fresh CHALLENGE: the cookie went stale (16-32 s); confirm the new one.
+                nonce, cookie = struct.unpack_from(">QQ", d, 12)
+                if nonce == 0xB0B:
+                    s.send(tb.udp_confirm(tb.OPT_RAW, 0xB0B, cookie, 5000, seq=4))
         if a.kind == "udp" and time.monotonic() >= renew:
             s.send(tb.udp_confirm(tb.OPT_RAW, 0xB0B, cookie, 5000, seq=3))
             renew += 1.5

@@ -26,6 +26,7 @@ import json
 import os
 import selectors
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -49,11 +50,22 @@ class Sub:
         self.frame_jumps = 0    # frames missing between consecutive poses
         self.lost_reported = 0  # msgs_lost of the latest STATUS
         self.status = 0
+        self.challenges = 0
+        self.stopping = False
         self.bad = ""
 
     def feed_messages(self, data, off_end):
         msgs, used = tb.split(data)
         for off, length, mtype, seq in msgs:
+            if mtype == tb.T_CHALLENGE:
+                # The cookie went stale (16-32 s): the daemon answers a renewal with a fresh
+                # CHALLENGE from its unsubscribed-peer counter; confirm with the new cookie.
+                nonce, cookie = struct.unpack_from(">QQ", data, off + 12)
+                if self.kind == "udp" and nonce == self.nonce:
+                    self.cookie = cookie
+                    self.challenges += 1
+                    self.sock.send(tb.udp_confirm(self.options, self.nonce, self.cookie, 5000, seq=4))
+                continue
             if self.last_seq is not None:
                 step = (seq - self.last_seq) & 0xFFFFFFFF
                 if step != 1:
@@ -80,7 +92,8 @@ class Sub:
         if self.kind == "unix":
             chunk = self.sock.recv(1 << 16)
             if not chunk:
-                self.bad = "daemon closed the connection"
+                if not self.stopping:
+                    self.bad = "daemon closed the connection"
                 return False
             self.buf += chunk
             used = self.feed_messages(self.buf, len(self.buf))
@@ -91,15 +104,20 @@ class Sub:
                     d = self.sock.recv(65536)
                 except BlockingIOError:
                     break
+                except ConnectionRefusedError:  # ICMP unreachable: the daemon is gone
+                    if not self.stopping:
+                        self.bad = "daemon unreachable"
+                    return False
                 used = self.feed_messages(d, len(d))
                 if used != len(d):
                     self.bad = "datagram with %d trailing bytes" % (len(d) - used)
         return True
 
-    def expected_frames(self):
+    def expected_frames(self, last_frame):
+        """Frames from the first this subscriber saw to the last any subscriber saw."""
         if self.first_frame is None:
             return 0
-        return ((self.last_frame - self.first_frame) & 0xFFFFFFFF) + 1
+        return ((last_frame - self.first_frame) & 0xFFFFFFFF) + 1
 
 
 def write_config(path, a, sock_path, udp_port, cal):
@@ -203,16 +221,18 @@ def main():
         samples.append(dict(t=round(t_end - t0, 3), cpu_s=tb.proc_cpu_s(daemon.pid),
                             rss_kib=tb.proc_rss_kib(daemon.pid), load=tb.loadavg()))
         own1 = os.times()
-        # Drain what is in flight (a subscriber that keeps up has at most a frame queued).
-        drain_end = time.monotonic() + 0.3
-        while time.monotonic() < drain_end:
-            for key, _ev in sel.select(0.05):
+        # Stop the daemon first, then drain: every subscriber must then have seen the same
+        # last frame (the loop is single-threaded, so a frame goes to all or, after SIGTERM,
+        # to none); a Unix client reads to end of file.
+        status = tb.stop(daemon)
+        for sub in subs:
+            sub.stopping = True
+        drain_end = time.monotonic() + 1.0
+        while time.monotonic() < drain_end and sel.get_map():
+            for key, _ev in sel.select(0.1):
                 if not key.data.readable():
                     sel.unregister(key.data.sock)
     finally:
-        for sub in subs:
-            if sub.kind == "udp":
-                tb.udp_unsubscribe(sub.sock, sub.cookie)
         status = tb.stop(daemon)
         log.close()
 
@@ -230,10 +250,12 @@ def main():
     rss_end_growth = samples[-1]["rss_kib"] - rss_warm0
     per_sub = []
     lost_any = 0
+    last_frame = max((sub.last_frame for sub in subs if sub.last_frame is not None), default=0)
     for sub in subs:
-        exp = sub.expected_frames() * a.sensors
+        exp = sub.expected_frames(last_frame) * a.sensors
         missing = exp - sub.poses
-        d = dict(name=sub.name, poses=sub.poses, frames=sub.frame_ends, frames_span=sub.expected_frames(),
+        d = dict(name=sub.name, poses=sub.poses, frames=sub.frame_ends, frames_span=sub.expected_frames(last_frame),
+                 challenges=sub.challenges,
                  poses_expected=exp, poses_missing=missing, seq_gaps=sub.seq_gaps,
                  frame_jumps=sub.frame_jumps, daemon_msgs_lost=sub.lost_reported, status=sub.status,
                  error=sub.bad)
