@@ -67,11 +67,17 @@ static void json_stats(const char *name, const tc_stats *s, int last)
            name, s->mean, s->sd, s->median, s->trimmed, s->p95, s->max, last ? "" : ",");
 }
 
-static void print_compare(const tc_eval *ev, int ori, const char *units)
+/* One table, models in rank order (then the reference rows): position, then orientation. */
+static void print_compare(const tc_eval *ev, const char *units)
 {
-    printf("%s error (%s), %d test points, models ranked by median position error (tie: p95)\n",
-           ori ? "Orientation" : "Position", ori ? "degrees" : units, ev->npoints);
-    printf("rank model          mean        sd    median   trimmed       p95       max  fallback\n");
+    printf("%d test points; models ranked by median position error (tie: p95); position in %s%s\n", ev->npoints,
+           units, ev->has_ori ? ", orientation in degrees" : "");
+    printf("%-14s |%-53s%s\n", "", " position error",
+           ev->has_ori ? " | orientation error" : "");
+    printf("%-4s %-9s |%8s %8s %8s %8s %8s %8s", "rank", "model", "mean", "sd", "median", "trimmed", "p95", "max");
+    if (ev->has_ori)
+        printf(" |%7s %7s %7s %7s %7s %7s", "mean", "sd", "median", "trimmed", "p95", "max");
+    printf(" | fallback\n");
     int order[TC_EVAL_MAXROWS], no = 0;
     for (int i = 0; i < ev->nranked; i++)
         order[no++] = ev->rank[i];
@@ -80,11 +86,14 @@ static void print_compare(const tc_eval *ev, int ori, const char *units)
             order[no++] = i;
     for (int i = 0; i < no; i++) {
         const tc_eval_row *r = &ev->row[order[i]];
-        const tc_stats *s = ori ? &r->ori : &r->pos;
+        const tc_stats *p = &r->pos, *o = &r->ori;
         char rk[8];
         snprintf(rk, sizeof rk, r->is_model ? "%d" : "ref", i + 1);
-        printf("%-4s %-9s %9.4f %9.4f %9.4f %9.4f %9.4f %9.4f %9d\n", rk, r->name, s->mean, s->sd, s->median,
-               s->trimmed, s->p95, s->max, r->fallback);
+        printf("%-4s %-9s |%8.4f %8.4f %8.4f %8.4f %8.4f %8.4f", rk, r->name, p->mean, p->sd, p->median, p->trimmed,
+               p->p95, p->max);
+        if (ev->has_ori)
+            printf(" |%7.3f %7.3f %7.3f %7.3f %7.3f %7.3f", o->mean, o->sd, o->median, o->trimmed, o->p95, o->max);
+        printf(" | %d\n", r->fallback);
     }
     printf("\n");
 }
@@ -261,9 +270,7 @@ int main(int argc, char **argv)
         if (json) {
             json_compare(cal, &ev, units0);
         } else {
-            print_compare(&ev, 0, units0);
-            if (ev.has_ori)
-                print_compare(&ev, 1, units0);
+            print_compare(&ev, units0);
             char why[256];
             tc_eval_reason(&ev, why, sizeof why);
             printf("best: %s\ndefault model in the calibration: %s\n", why, tc_model_name(tc_calib_default_model(cal)));
