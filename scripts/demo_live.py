@@ -42,7 +42,8 @@ def main():
             time.sleep(0.05)
         listen = subprocess.Popen([b("tcal-listen"), "--unix", sock, "--raw", "--csv", "--timeout",
                                    str(seconds + 10), "--count", str(int(seconds * 100))],
-                                  stdout=subprocess.PIPE, text=True)
+                                  stdout=subprocess.PIPE, stderr=open(os.path.join(work, "listen.log"), "w"),
+                                  text=True)
         procs.append(listen)
         rows = []
         reader = csv.DictReader(listen.stdout)
@@ -51,12 +52,16 @@ def main():
         truth = TruthIndex(truth_path)
         for row in reader:
             rows.append(row)
-            if len(rows) % 50 == 0:
+            if len(rows) % 50 == 0 and len(rows) > 40:
+                # the emulator flushes its truth log every 0.2 s: show a pose from 0.4 s ago
+                row = rows[-40]
                 tr = truth.match(row)
                 p = [float(row[k]) for k in ("x", "y", "z")]
                 if tr:
                     err = math.dist(p, tr)
                     print("%5.1fs %-7s %-28s %-28s %7.3f in" % (time.monotonic() - t0, row["sensor"], fmt(tr), fmt(p), err))
+                else:
+                    print("%5.1fs %-7s %-28s %-28s" % (time.monotonic() - t0, row["sensor"], "(not logged yet)", fmt(p)))
         listen.wait()
     finally:
         stop_all()
@@ -68,41 +73,46 @@ def fmt(v):
 class TruthIndex:
     """The emulator's log: per record the true pose and the pose it encoded (= the raw pose)."""
     def __init__(self, path):
-        self.path, self.recs = path, []
-        self.f = open(path) if os.path.exists(path) else None
-        self.header = None
+        self.path, self.by_sensor, self.header, self.partial = path, {}, None, ""
+        self.f = None
     def _load(self):
         if not self.f:
             if not os.path.exists(self.path):
                 return
             self.f = open(self.path)
-        for line in self.f:
-            if not line.endswith("\n"):
-                break
-            parts = line.strip().split(",")
+        data = self.partial + self.f.read()
+        lines = data.split("\n")
+        self.partial = lines.pop()  # an unfinished last line waits for the next read
+        for line in lines:
+            parts = line.split(",")
             if self.header is None:
                 self.header = parts
                 continue
             r = dict(zip(self.header, parts))
-            self.recs.append(r)
+            try:
+                rec = ([float(r[k]) for k in ("rep_x", "rep_y", "rep_z")],
+                       [float(r[k]) for k in ("true_x", "true_y", "true_z")])
+            except (KeyError, ValueError):
+                continue
+            # the truth log counts sensors from 0, the protocol as the device does (from 1)
+            self.by_sensor.setdefault(int(r["sensor"]) + 1, []).append(rec)
     def match(self, row):
         """True position of the record whose reported pose is the row's raw pose."""
         self._load()
         raw = [float(row["raw_" + k]) for k in ("x", "y", "z")]
-        best, bd = None, 0.05  # within a few Flock LSBs
-        for r in reversed(self.recs[-400:]):
-            try:
-                rep = [float(r[k]) for k in ("rep_x", "rep_y", "rep_z")]
-            except (KeyError, ValueError):
-                continue
+        best, bd = None, 0.02  # a few Flock LSBs (36/8192 in)
+        for rep, true in reversed(self.by_sensor.get(int(row["sensor"]), [])):
             d = math.dist(rep, raw)
-            if d < bd and r.get("sensor") == row["sensor"]:
-                best, bd = [float(r[k]) for k in ("true_x", "true_y", "true_z")], d
+            if d < bd:
+                best, bd = true, d
         return best
 
 def summarize(bindir, cal, work, rows, truth):
     if not rows:
         print("demo: no poses received", file=sys.stderr)
+        sys.exit(1)
+    if not truth.match(rows[-1]):
+        print("demo: poses do not match the emulator's truth log", file=sys.stderr)
         sys.exit(1)
     # Level 1 only, for comparison: the same raw poses through tcal-apply.
     raw_csv = os.path.join(work, "raw.csv")
