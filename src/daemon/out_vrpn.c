@@ -38,6 +38,7 @@ typedef struct {
     int32_t tracker_sender;    /* the client's id for our tracker name, -1 = none */
     struct sockaddr_in udp_to; /* sin_port 0 = no UDP: Pos_Quat goes over TCP */
     uint64_t poses, pongs;
+    uint64_t udp_lost;         /* reports whose datagram the kernel refused */
     int dead;
     int pfd_index;             /* slot in the last pollfds() slice, -1 = none */
 } vclient;
@@ -62,7 +63,8 @@ static void client_close(vclient *c, const char *why)
         return;
     char who[48];
     tcd_peer_name(&c->peer, who, sizeof who);
-    tcd_info("vrpn client %u (%s): %s (%llu poses sent)", c->id, who, why, (unsigned long long)c->poses);
+    tcd_info("vrpn client %u (%s): %s (%llu poses sent, %llu lost over UDP)", c->id, who, why,
+             (unsigned long long)c->poses, (unsigned long long)c->udp_lost);
     close(c->fd);
     c->fd = -1;
     c->dead = 1;
@@ -495,10 +497,13 @@ void tcd_vrpnout_frame(tcd_vrpnout *v, const tcw_pose *poses, int n)
             continue;
         if (c->udp_to.sin_port) {
             /* The low-latency path: one datagram per frame (16 x 88 bytes fits in 1472). */
-            if (sendto(v->ufd, v->frame, used, MSG_DONTWAIT, (struct sockaddr *)&c->udp_to, sizeof c->udp_to) < 0)
-                tcd_debug("vrpn client %u: udp send: %s", c->id, strerror(errno));
-            else
+            if (sendto(v->ufd, v->frame, used, MSG_DONTWAIT, (struct sockaddr *)&c->udp_to, sizeof c->udp_to) < 0) {
+                if (c->udp_lost == 0)
+                    tcd_debug("vrpn client %u: udp send: %s", c->id, strerror(errno));
+                c->udp_lost += (uint64_t)n;
+            } else {
                 c->poses += (uint64_t)n;
+            }
             continue;
         }
         client_put(c, v->frame, used);

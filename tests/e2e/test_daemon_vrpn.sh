@@ -59,4 +59,55 @@ grep -q "vrpn: tcp 127.0.0.1:$PORT: Address already in use" "$WORK/second.log" |
 
 stop_daemon
 grep -q "vrpn client 1 (127.0.0.1:[0-9]*) connected" "$WORK/daemon.log" || fail "no connect log line"
+
+# State changes reach VRPN clients as "vrpn_Base text_message": a calibration reload (SIGHUP)
+# changes the calibration id, which the connected client is told.
+[ -x "$BIN/tcal-sim" ] && [ -x "$BIN/tcal-build" ] || fail "tcal-sim/tcal-build not built"
+"$BIN/tcal-sim" grid clean --samples 5 -o "$WORK/g1.csv"
+"$BIN/tcal-sim" grid clean --samples 5 --seed 9 -o "$WORK/g2.csv"
+"$BIN/tcal-build" -q "$WORK/g1.csv" -o "$WORK/cal.tcal"
+"$BIN/tcal-build" -q "$WORK/g2.csv" -o "$WORK/b.tcal"
+id_b=$("$BIN/tcal-build" --info "$WORK/b.tcal" | awk '$1 == "id" {print $2}')
+"$BIN/trackcald" --config "$WORK/vrpn.conf" --device sim:clean,sensors=1,rate=50 --unix "$SOCK" --udp none \
+    --calibration "$WORK/cal.tcal" 2>>"$WORK/daemon.log" &
+DAEMON_PID=$!
+wait_for_socket "$SOCK"
+( sleep 1; cp "$WORK/b.tcal" "$WORK/cal.tcal"; kill -HUP "$DAEMON_PID" ) &
+EXTRA_PIDS=$!
+python3 - "$PORT" "$id_b" <<'PY' || fail "no text_message after the reload"
+import socket, struct, sys, time
+port, want = int(sys.argv[1]), sys.argv[2].lower().replace("0x", "")
+s = socket.create_connection(("127.0.0.1", port))
+s.settimeout(0.5)
+s.sendall(b"vrpn: ver. 07.38  0".ljust(24, b"\0"))
+buf, types, texts = b"", {}, []
+end = time.time() + 4
+while time.time() < end and not texts:
+    try:
+        buf += s.recv(65536)
+    except socket.timeout:
+        pass
+    off = 24
+    while off + 24 <= len(buf):
+        length, sec, usec, sender, typ, seq = struct.unpack(">IIIiiI", buf[off:off + 24])
+        total = 24 + (length - 24 + 7) // 8 * 8
+        if off + total > len(buf):
+            break
+        body = buf[off + 24:off + length]
+        if typ == -2:
+            (n,) = struct.unpack(">I", body[:4])
+            types[sender] = body[4:4 + n - 1].decode()
+        elif types.get(typ) == "vrpn_Base text_message":
+            assert length == 24 + 1032, length
+            severity, level = struct.unpack(">II", body[:8])
+            texts.append((severity, body[8:].split(b"\0")[0].decode()))
+        off += total
+assert texts, "no text message"
+sev, text = texts[0]
+assert sev == 0 and "streaming" in text and want in text, (sev, text, want)
+print("text_message:", text)
+PY
+wait "$EXTRA_PIDS" || true
+EXTRA_PIDS=""
+stop_daemon
 echo "PASS"
