@@ -483,11 +483,10 @@ static int r_int_in(rbuf *r, int lo, int hi, const char *what)
     return (int)v;
 }
 
-static int quats_unit(rbuf *r, const double *q, size_t n, const char *what)
+static int quats_unit(rbuf *r, const tc_quat *q, size_t n, const char *what)
 {
     for (size_t i = 0; i < n; i++) {
-        double s = q[4 * i] * q[4 * i] + q[4 * i + 1] * q[4 * i + 1] + q[4 * i + 2] * q[4 * i + 2] +
-                   q[4 * i + 3] * q[4 * i + 3];
+        double s = tc_q_dot(q[i], q[i]);
         if (fabs(s - 1) > 1e-6)
             return r_fail(r, "%s[%zu] is not a unit quaternion (norm^2 %.9g)", what, i, s);
     }
@@ -576,7 +575,7 @@ static int read_mesh(rbuf *r, tc_calib *c, tc_tetmesh *m)
     m->vert = (tc_vec3 *)r_f64s(r, 3 * (size_t)nverts, "mesh vertices");
     m->err = (tc_vec3 *)r_f64s(r, 3 * (size_t)nverts, "mesh error vectors");
     m->qerr = (tc_quat *)r_f64s(r, 4 * (size_t)nverts, "mesh error quaternions");
-    if (r->failed || quats_unit(r, (const double *)m->qerr, (size_t)nverts, "mesh error quaternion"))
+    if (r->failed || quats_unit(r, m->qerr, (size_t)nverts, "mesh error quaternion"))
         return -1;
     int ncells = (dim[0] - 1) * (dim[1] - 1) * (dim[2] - 1);
     m->ntets = r_int_in(r, 5 * ncells, 5 * ncells, "mesh tet count");
@@ -689,7 +688,7 @@ static int read_bake(rbuf *r, tc_calib *c)
     tc_vec3 *err = (tc_vec3 *)r_f64s(r, 3 * nv, "bake error vectors");
     tc_quat *qerr = (tc_quat *)r_f64s(r, 4 * nv, "bake error quaternions");
     int rc = -1;
-    if (!r->failed && quats_unit(r, (const double *)qerr, nv, "bake error quaternion") == 0) {
+    if (!r->failed && quats_unit(r, qerr, nv, "bake error quaternion") == 0) {
         if (tc_tetmesh_from_vertices(dim, shell, 0, vert, err, qerr, &c->baked) != TC_OK)
             r_fail(r, "bake vertices do not form a usable mesh");
         else
@@ -810,13 +809,13 @@ int tc_calib_load(const uint8_t *buf, size_t len, tc_calib **out, tc_provenance 
             c->has_ori = r_int_in(&s, 0, 1, "has orientation");
             r_f64_into(&s, &c->q_correct.w, 4, "q_correct");
             if (!s.failed)
-                quats_unit(&s, &c->q_correct.w, 1, "q_correct");
+                quats_unit(&s, &c->q_correct, 1, "q_correct");
             c->correct = (tc_vec3 *)r_f64s(&s, 3 * (size_t)c->npts, "correct positions");
             c->tracked = (tc_vec3 *)r_f64s(&s, 3 * (size_t)c->npts, "tracked positions");
             c->err = (tc_vec3 *)r_f64s(&s, 3 * (size_t)c->npts, "error vectors");
             c->qerr = (tc_quat *)r_f64s(&s, 4 * (size_t)c->npts, "error quaternions");
             if (!s.failed)
-                quats_unit(&s, (const double *)c->qerr, (size_t)c->npts, "error quaternion");
+                quats_unit(&s, c->qerr, (size_t)c->npts, "error quaternion");
             have_grid = 1;
             break;
         case TAG_RIGD:
@@ -824,7 +823,7 @@ int tc_calib_load(const uint8_t *buf, size_t len, tc_calib **out, tc_provenance 
             r_f64_into(&s, &c->rigid.t.x, 3, "translation");
             r_f64_into(&s, &c->rigid.q.w, 4, "rotation quaternion");
             if (!s.failed) {
-                quats_unit(&s, &c->rigid.q.w, 1, "rotation quaternion");
+                quats_unit(&s, &c->rigid.q, 1, "rotation quaternion");
                 double Rq[9];
                 tc_q_to_mat(c->rigid.q, Rq);
                 for (int i = 0; i < 9 && !s.failed; i++)

@@ -590,10 +590,9 @@ static int build_lut(tc_calib *c)
     double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY}, step[3];
     int ld[3];
     for (int v = 0; v < c->npts; v++) {
-        const double *p = &c->tracked[v].x;
         for (int a = 0; a < 3; a++) {
-            lo[a] = fmin(lo[a], p[a]);
-            hi[a] = fmax(hi[a], p[a]);
+            lo[a] = fmin(lo[a], tc_v3_at(c->tracked[v], a));
+            hi[a] = fmax(hi[a], tc_v3_at(c->tracked[v], a));
         }
     }
     for (int a = 0; a < 3; a++) {

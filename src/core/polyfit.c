@@ -15,10 +15,9 @@ int tc_polyfit_setup(const int dim[3], const tc_vec3 *pts, int degree, tc_polyfi
     int n = dim[0] * dim[1] * dim[2];
     double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
     for (int v = 0; v < n; v++) {
-        const double *p = &pts[v].x;
         for (int a = 0; a < 3; a++) {
-            lo[a] = fmin(lo[a], p[a]);
-            hi[a] = fmax(hi[a], p[a]);
+            lo[a] = fmin(lo[a], tc_v3_at(pts[v], a));
+            hi[a] = fmax(hi[a], tc_v3_at(pts[v], a));
         }
     }
     for (int a = 0; a < 3; a++) {
@@ -45,9 +44,8 @@ int tc_polyfit_setup(const int dim[3], const tc_vec3 *pts, int degree, tc_polyfi
 void tc_polyfit_row(const tc_polyfit *f, tc_vec3 p, double *row)
 {
     double pw[3][TC_POLY_MAXDEG + 1];
-    const double *x = &p.x;
     for (int a = 0; a < 3; a++) {
-        double s = (x[a] - f->mid[a]) / f->half[a];
+        double s = (tc_v3_at(p, a) - f->mid[a]) / f->half[a];
         pw[a][0] = 1;
         for (int e = 1; e <= TC_POLY_MAXDEG; e++)
             pw[a][e] = pw[a][e - 1] * s;

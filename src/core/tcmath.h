@@ -6,6 +6,10 @@
 #include "trackcal/calib.h"
 #include <math.h>
 
+/* The core views arrays of these as arrays of doubles (blob I/O, interpolation). */
+_Static_assert(sizeof(tc_vec3) == 3 * sizeof(double), "tc_vec3 must be 3 packed doubles");
+_Static_assert(sizeof(tc_quat) == 4 * sizeof(double), "tc_quat must be 4 packed doubles");
+
 static inline tc_vec3 tc_v3(double x, double y, double z) { tc_vec3 v = {x, y, z}; return v; }
 static inline tc_vec3 tc_v3_add(tc_vec3 a, tc_vec3 b) { return tc_v3(a.x + b.x, a.y + b.y, a.z + b.z); }
 static inline tc_vec3 tc_v3_sub(tc_vec3 a, tc_vec3 b) { return tc_v3(a.x - b.x, a.y - b.y, a.z - b.z); }
@@ -16,6 +20,8 @@ static inline tc_vec3 tc_v3_cross(tc_vec3 a, tc_vec3 b)
     return tc_v3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }
 static inline double tc_v3_norm(tc_vec3 a) { return sqrt(tc_v3_dot(a, a)); }
+/* Component a (0 = x, 1 = y, 2 = z). */
+static inline double tc_v3_at(tc_vec3 v, int a) { return a == 0 ? v.x : a == 1 ? v.y : v.z; }
 static inline int tc_v3_finite(tc_vec3 a) { return isfinite(a.x) && isfinite(a.y) && isfinite(a.z); }
 
 static inline tc_quat tc_q(double w, double x, double y, double z) { tc_quat q = {w, x, y, z}; return q; }
