@@ -167,10 +167,12 @@ class IgtlClient:
 
 
 def run(bin_dir, seconds, sensors, rate, outputs, tmp, native_clients=1, which=("vrpn-tcp", "vrpn-udp", "igtl"),
-        calibration=None):
+        calibration=None, interval_ms=0):
     sock = os.path.join(tmp, "s.sock")
     conf = os.path.join(tmp, "b.conf")
-    open(conf, "w").close()
+    with open(conf, "w") as f:
+        if interval_ms:
+            f.write("vrpn_tcp_interval = %d\nigtl_interval = %d\n" % (interval_ms, interval_ms))
     args = [os.path.join(bin_dir, "trackcald"), "--config", conf, "--foreground", "--device",
             "sim:clean,sensors=%d,rate=%g" % (sensors, rate), "--unix", sock, "--udp", "none", "--log-level", "notice"]
     if calibration:
@@ -274,6 +276,8 @@ def main():
     ap.add_argument("--json", help="write the results here too")
     ap.add_argument("--clients", default="vrpn-tcp,vrpn-udp,igtl",
                     help="foreign clients of the second run (default all three)")
+    ap.add_argument("--interval", type=int, default=0,
+                    help="vrpn_tcp_interval and igtl_interval in ms for the second run (default 0)")
     ap.add_argument("--calibration", help="calibration blob for both runs (default none: level 0)")
     ap.add_argument("--baseline-native-clients", type=int, default=1,
                     help="native clients in the first run (default 1; the second run always has 1)")
@@ -281,10 +285,12 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         base = run(a.bin, a.seconds, a.sensors, a.rate, False, tmp, a.baseline_native_clients,
                    calibration=a.calibration)
-        full = run(a.bin, a.seconds, a.sensors, a.rate, True, tmp, 1, a.clients.split(","), a.calibration)
+        full = run(a.bin, a.seconds, a.sensors, a.rate, True, tmp, 1, a.clients.split(","), a.calibration,
+                   a.interval)
     ratio = full["cpu_s"] / base["cpu_s"] if base["cpu_s"] > 0 else float("inf")
-    print("trackcald sim:clean, %d sensors at %g Hz, %g s per configuration, calibration %s" % (
-        a.sensors, a.rate, a.seconds, a.calibration or "none"))
+    print("trackcald sim:clean, %d sensors at %g Hz, %g s per configuration, calibration %s, "
+          "vrpn_tcp_interval = igtl_interval = %d ms" % (a.sensors, a.rate, a.seconds, a.calibration or "none",
+                                                          a.interval))
     for r in (base, full):
         print("  %-22s daemon CPU %6.2f s in %5.1f s = %5.2f %%   native poses %d, native lost %d" % (
             "native + " + a.clients if r["outputs"] else "native only x%d" % a.baseline_native_clients, r["cpu_s"], r["wall_s"], r["cpu_pct"],

@@ -452,6 +452,13 @@ START_TEST(test_vrpn_igtl_keys)
     tcd_igtl_device_name(&c, 4, name, sizeof name);
     ck_assert_str_eq(name, "Sensor4ToTracker");
 
+    ck_assert_int_eq(c.vrpn_tcp_interval_ms, 0);
+    ck_assert_int_eq(c.igtl_interval_ms, 0);
+    ck_assert_int_eq(parse("vrpn_tcp_interval = 10\nigtl_interval = 100\n", &c), 0);
+    ck_assert_int_eq(c.vrpn_tcp_interval_ms, 10);
+    ck_assert_int_eq(c.igtl_interval_ms, 100);
+    ck_assert_int_eq(parse("igtl_interval = 101\n", &c), -1);
+    ck_assert_int_eq(parse("[vrpn]\nvrpn_tcp_interval = -1\n", &c), -1);
     ck_assert_int_eq(parse("vrpn = on\nigtl = on\n", &c), 0); /* top level, default ports */
     ck_assert_int_eq(c.vrpn_port, 3883);
     ck_assert_int_eq(c.igtl_port, 18944);

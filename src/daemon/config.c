@@ -495,10 +495,12 @@ static const struct key_def keys[] = {
     {"vrpn", "vrpn", K_VRPN, 0, 0, 0, 0, NULL},
     {"vrpn", "vrpn_tracker", K_VRPN_NAME, 0, 0, 0, 0, NULL},
     {"vrpn", "vrpn_max_clients", K_INT, F(vrpn_max_clients), 0, 1, 256, "clients"},
+    {"vrpn", "vrpn_tcp_interval", K_INT, F(vrpn_tcp_interval_ms), 0, 0, 100, "milliseconds"},
     {"igtl", "igtl", K_IGTL, 0, 0, 0, 0, NULL},
     {"igtl", "igtl_device_names", K_IGTL_NAMES, 0, 0, 0, 0, NULL},
     {"igtl", "igtl_units", K_IGTL_UNITS, 0, 0, 0, 0, NULL},
     {"igtl", "igtl_max_clients", K_INT, F(igtl_max_clients), 0, 1, 256, "clients"},
+    {"igtl", "igtl_interval", K_INT, F(igtl_interval_ms), 0, 0, 100, "milliseconds"},
     {"log", "level", K_LOGLEVEL, F(log_level), 0, 0, 0, NULL},
     {"log", "status_interval", K_DOUBLE, F(status_interval), 0, 0.1, 3600, "seconds"},
 };

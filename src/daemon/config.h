@@ -84,6 +84,7 @@ typedef struct {
     int vrpn_port;
     char vrpn_tracker[TCD_VRPN_NAME_MAX + 1]; /* device name clients ask for: NAME@host */
     int vrpn_max_clients;
+    int vrpn_tcp_interval_ms; /* TCP-path reports: at most one write per this many ms (0 = every frame) */
 
     /* [igtl] OpenIGTLink TRANSFORM server */
     char igtl_host[64];       /* empty = off (the default) */
@@ -92,6 +93,7 @@ typedef struct {
     int nigtl_names;
     char igtl_units[8];       /* mm | in | m */
     int igtl_max_clients;
+    int igtl_interval_ms;     /* at most one write per client per this many ms (0 = every frame) */
 
     /* [log] */
     int log_level;            /* enum tcd_log_level */

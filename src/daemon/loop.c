@@ -305,6 +305,8 @@ int tcd_daemon_run(tcd_daemon *d)
         deadline = min64(deadline, tcd_udppub_deadline(d->udppub));
         if (d->vrpnout)
             deadline = min64(deadline, tcd_vrpnout_deadline(d->vrpnout));
+        if (d->igtlout)
+            deadline = min64(deadline, tcd_igtlout_deadline(d->igtlout));
         int timeout_ms = 0;
         if (deadline > now) {
             int64_t ms = (deadline - now + 999999) / 1000000; /* round up: never spin early */
@@ -350,11 +352,11 @@ int tcd_daemon_run(tcd_daemon *d)
             tcd_udppub_expire(d->udppub, now);
         if (nunix && rc > 0)
             tcd_unixpub_dispatch(d->unixpub, &pfd[i_unix], nunix, now);
-        /* Called on timeouts too: handshake deadlines. */
+        /* Called on timeouts too: handshake deadlines, held-back writes. */
         if (nvrpn)
             tcd_vrpnout_dispatch(d->vrpnout, &pfd[i_vrpn], rc > 0 ? nvrpn : 0, now);
-        if (nigtl && rc > 0)
-            tcd_igtlout_dispatch(d->igtlout, &pfd[i_igtl], nigtl, now);
+        if (nigtl)
+            tcd_igtlout_dispatch(d->igtlout, &pfd[i_igtl], rc > 0 ? nigtl : 0, now);
         status_tick(d, now);
         tcd_notify_tick(&d->notify, now, 1);
     }

@@ -23,12 +23,14 @@ typedef struct {
     size_t hdr_len;
     uint64_t skip;               /* body bytes still to discard */
     uint64_t transforms, ignored;
+    int64_t last_write_ns;       /* igtl_interval */
     int dead;
     int pfd_index;
 } gclient;
 
 struct tcd_igtlout {
     tcd_daemon *d;
+    int64_t interval_ns;         /* igtl_interval */
     int lfd;
     gclient **clients;
     int nclients, max_clients;
@@ -91,6 +93,7 @@ int tcd_igtlout_create(tcd_daemon *d, tcd_igtlout **out_g, char *err, size_t err
     }
     g->d = d;
     g->max_clients = cfg->igtl_max_clients;
+    g->interval_ns = (int64_t)cfg->igtl_interval_ms * 1000000;
     for (int i = 0; i < TCD_BATCH_MAX; i++)
         tcd_igtl_device_name(cfg, i + 1, g->names[i], sizeof g->names[i]);
     char why[200];
@@ -225,10 +228,25 @@ static void accept_clients(tcd_igtlout *g)
     }
 }
 
+int64_t tcd_igtlout_deadline(const tcd_igtlout *g)
+{
+    int64_t t = INT64_MAX;
+    for (int i = 0; g && g->interval_ns && i < g->nclients; i++) {
+        const gclient *c = g->clients[i];
+        if (!c->dead && c->out.len && c->last_write_ns + g->interval_ns < t)
+            t = c->last_write_ns + g->interval_ns;
+    }
+    return t;
+}
+
 void tcd_igtlout_dispatch(tcd_igtlout *g, const struct pollfd *pfd, int n, int64_t now_ns)
 {
     for (int i = 0; i < g->nclients; i++) {
         gclient *c = g->clients[i];
+        if (!c->dead && g->interval_ns && c->out.len && now_ns >= c->last_write_ns + g->interval_ns) {
+            c->last_write_ns = now_ns;
+            client_flush(c); /* transforms held back by igtl_interval */
+        }
         int k = c->pfd_index;
         if (c->dead || k < 1 || k >= n || pfd[k].fd != c->fd || !pfd[k].revents)
             continue;
@@ -283,6 +301,10 @@ void tcd_igtlout_frame(tcd_igtlout *g, const tcw_pose *poses, int n)
             continue;
         }
         c->transforms += (uint64_t)n;
-        client_flush(c);
+        int64_t t = poses[0].t_mono_ns;
+        if (!g->interval_ns || t - c->last_write_ns >= g->interval_ns) {
+            c->last_write_ns = t;
+            client_flush(c);
+        }
     }
 }

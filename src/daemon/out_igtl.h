@@ -23,6 +23,8 @@ int tcd_igtlout_pollfds(tcd_igtlout *g, struct pollfd *pfd, int max);
 void tcd_igtlout_dispatch(tcd_igtlout *g, const struct pollfd *pfd, int n, int64_t now_ns);
 /* One device frame's published poses (units: the calibration's). */
 void tcd_igtlout_frame(tcd_igtlout *g, const tcw_pose *poses, int n);
+/* Earliest write held back by igtl_interval. */
+int64_t tcd_igtlout_deadline(const tcd_igtlout *g);
 int tcd_igtlout_nclients(const tcd_igtlout *g);
 
 #endif

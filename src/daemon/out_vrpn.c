@@ -39,12 +39,14 @@ typedef struct {
     struct sockaddr_in udp_to; /* sin_port 0 = no UDP: Pos_Quat goes over TCP */
     uint64_t poses, pongs;
     uint64_t udp_lost;         /* reports whose datagram the kernel refused */
+    int64_t last_write_ns;     /* TCP-path reports: last flush (vrpn_tcp_interval) */
     int dead;
     int pfd_index;             /* slot in the last pollfds() slice, -1 = none */
 } vclient;
 
 struct tcd_vrpnout {
     tcd_daemon *d;
+    int64_t interval_ns;       /* vrpn_tcp_interval */
     int lfd, ufd;
     vclient **clients;
     int nclients, max_clients;
@@ -165,6 +167,7 @@ int tcd_vrpnout_create(tcd_daemon *d, tcd_vrpnout **out_v, char *err, size_t err
     v->d = d;
     v->lfd = v->ufd = -1;
     v->max_clients = cfg->vrpn_max_clients;
+    v->interval_ns = (int64_t)cfg->vrpn_tcp_interval_ms * 1000000;
     char why[200];
     if (tcd_tcp_listen(cfg->vrpn_host, cfg->vrpn_port, &v->lfd, why, sizeof why) < 0) {
         snprintf(err, errlen, "vrpn: %s", why);
@@ -212,8 +215,11 @@ int tcd_vrpnout_pollfds(tcd_vrpnout *v, struct pollfd *pfd, int max)
     int n = 0;
     pfd[n++] = (struct pollfd){.fd = v->lfd, .events = v->nclients < v->max_clients ? POLLIN : 0};
     pfd[n++] = (struct pollfd){.fd = v->ufd, .events = POLLIN};
-    for (int i = 0; i < v->nclients && n < max; i++) {
+    for (int i = 0; i < v->nclients; i++) {
         vclient *c = v->clients[i];
+        c->pfd_index = -1;
+        if (n == max)
+            continue;
         short ev = c->state == VC_CONNECTING ? POLLOUT : POLLIN;
         if (c->out.len > 0)
             ev |= POLLOUT;
@@ -226,9 +232,15 @@ int tcd_vrpnout_pollfds(tcd_vrpnout *v, struct pollfd *pfd, int max)
 int64_t tcd_vrpnout_deadline(const tcd_vrpnout *v)
 {
     int64_t t = INT64_MAX;
-    for (int i = 0; v && i < v->nclients; i++)
-        if (!v->clients[i]->dead && v->clients[i]->deadline_ns && v->clients[i]->deadline_ns < t)
-            t = v->clients[i]->deadline_ns;
+    for (int i = 0; v && i < v->nclients; i++) {
+        const vclient *c = v->clients[i];
+        if (c->dead)
+            continue;
+        if (c->deadline_ns && c->deadline_ns < t)
+            t = c->deadline_ns;
+        if (v->interval_ns && c->out.len && c->last_write_ns + v->interval_ns < t)
+            t = c->last_write_ns + v->interval_ns;
+    }
     return t;
 }
 
@@ -446,6 +458,10 @@ void tcd_vrpnout_dispatch(tcd_vrpnout *v, const struct pollfd *pfd, int n, int64
             client_close(c, c->state == VC_CONNECTING ? "connect back timed out" : "handshake timed out");
             continue;
         }
+        if (v->interval_ns && c->out.len && now_ns >= c->last_write_ns + v->interval_ns) {
+            c->last_write_ns = now_ns;
+            client_flush(c); /* reports held back by vrpn_tcp_interval */
+        }
         int k = c->pfd_index;
         if (k < 2 || k >= n || pfd[k].fd != c->fd || !pfd[k].revents)
             continue;
@@ -507,8 +523,14 @@ void tcd_vrpnout_frame(tcd_vrpnout *v, const tcw_pose *poses, int n)
             continue;
         }
         client_put(c, v->frame, used);
-        if (!c->dead) {
-            c->poses += (uint64_t)n;
+        if (c->dead)
+            continue;
+        c->poses += (uint64_t)n;
+        /* Each TCP write costs the sender the receiver's whole loopback/stack path: with an
+         * interval, frames are queued (never dropped) and written together. */
+        int64_t t = poses[0].t_mono_ns;
+        if (!v->interval_ns || t - c->last_write_ns >= v->interval_ns) {
+            c->last_write_ns = t;
             client_flush(c);
         }
     }

@@ -30,7 +30,7 @@ void tcd_vrpnout_dispatch(tcd_vrpnout *v, const struct pollfd *pfd, int n, int64
 void tcd_vrpnout_frame(tcd_vrpnout *v, const tcw_pose *poses, int n);
 /* The device state, level or calibration changed: tell every client in a text message. */
 void tcd_vrpnout_status_changed(tcd_vrpnout *v);
-/* Earliest handshake timeout. */
+/* Earliest handshake timeout or held-back write (vrpn_tcp_interval). */
 int64_t tcd_vrpnout_deadline(const tcd_vrpnout *v);
 int tcd_vrpnout_nclients(const tcd_vrpnout *v);
 

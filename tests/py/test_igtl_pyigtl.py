@@ -233,6 +233,23 @@ def test_raw_reader_counts_every_pose(tmp):
     check_values(polite, native["per"], NAMES, 25.4)
 
 
+def test_interval_keeps_every_pose(tmp):
+    # igtl_interval = 20: writes are grouped, nothing is lost, values unchanged.
+    d = Daemon(tmp, "sim:clean,sensors=2,rate=200", "igtl_interval = 20\n")
+    msgs = []
+    try:
+        t, native = native_reader(d, 2.5)
+        raw_reader(d.port, 1.5, msgs)
+        t.join()
+    finally:
+        assert d.stop() == 0
+    names = ["Sensor1ToTracker", "Sensor2ToTracker"]
+    got = check_values(msgs, native["per"], names, 25.4)
+    for sensor, idx in got.items():
+        assert sorted(idx) == list(range(min(idx), max(idx) + 1)), "sensor %d lost poses" % sensor
+    assert len(msgs) >= 2 * 200 * 1.2
+
+
 def test_pyigtl_client(tmp):
     pyigtl = import_pyigtl()
     d = Daemon(tmp, "sim:clean,sensors=2,rate=100", "igtl_units = m\n")

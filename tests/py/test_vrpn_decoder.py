@@ -289,6 +289,24 @@ def test_direct_tcp_path(tmp):
     check_against_native(reports, native["rows"])
 
 
+def test_tcp_interval_keeps_every_pose(tmp):
+    # vrpn_tcp_interval = 20: reports are written in groups, none lost, pongs still answered.
+    d = Daemon(tmp, "sim:clean,sensors=2,rate=200", conf="[vrpn]\nvrpn_tcp_interval = 20\n")
+    try:
+        t, native = native_reader(d, 2.5)
+        peer = Peer(socket.create_connection(("127.0.0.1", d.port)))
+        peer.handshake()
+        peer.ping()
+        peer.pump(1.5)
+        t.join()
+    finally:
+        assert d.stop() == 0
+    assert len(peer.of_type("vrpn_Base pong_message")) == 1
+    reports = [m for via, m in peer.of_type("vrpn_Tracker Pos_Quat")]
+    assert len(reports) >= 2 * 200 * 1.2
+    check_against_native(reports, native["rows"])
+
+
 def test_udp_lob_path(tmp):
     d = Daemon(tmp, "sim:clean,sensors=2,rate=100")
     try:
