@@ -233,8 +233,9 @@ int64_t tcd_igtlout_deadline(const tcd_igtlout *g)
     int64_t t = INT64_MAX;
     for (int i = 0; g && g->interval_ns && i < g->nclients; i++) {
         const gclient *c = g->clients[i];
-        if (!c->dead && c->out.len && c->last_write_ns + g->interval_ns < t)
-            t = c->last_write_ns + g->interval_ns;
+        /* backstop only: held-back transforms normally go out with the next frame */
+        if (!c->dead && c->out.len && c->last_write_ns + 2 * g->interval_ns < t)
+            t = c->last_write_ns + 2 * g->interval_ns;
     }
     return t;
 }
@@ -243,7 +244,7 @@ void tcd_igtlout_dispatch(tcd_igtlout *g, const struct pollfd *pfd, int n, int64
 {
     for (int i = 0; i < g->nclients; i++) {
         gclient *c = g->clients[i];
-        if (!c->dead && g->interval_ns && c->out.len && now_ns >= c->last_write_ns + g->interval_ns) {
+        if (!c->dead && g->interval_ns && c->out.len && now_ns >= c->last_write_ns + 2 * g->interval_ns) {
             c->last_write_ns = now_ns;
             client_flush(c); /* transforms held back by igtl_interval */
         }

@@ -238,8 +238,10 @@ int64_t tcd_vrpnout_deadline(const tcd_vrpnout *v)
             continue;
         if (c->deadline_ns && c->deadline_ns < t)
             t = c->deadline_ns;
-        if (v->interval_ns && c->out.len && c->last_write_ns + v->interval_ns < t)
-            t = c->last_write_ns + v->interval_ns;
+        /* Held-back reports normally go out with the next frame; this is the backstop for
+         * a device that stopped (a timer of its own would add a wake-up per write). */
+        if (v->interval_ns && c->out.len && c->last_write_ns + 2 * v->interval_ns < t)
+            t = c->last_write_ns + 2 * v->interval_ns;
     }
     return t;
 }
@@ -458,7 +460,7 @@ void tcd_vrpnout_dispatch(tcd_vrpnout *v, const struct pollfd *pfd, int n, int64
             client_close(c, c->state == VC_CONNECTING ? "connect back timed out" : "handshake timed out");
             continue;
         }
-        if (v->interval_ns && c->out.len && now_ns >= c->last_write_ns + v->interval_ns) {
+        if (v->interval_ns && c->out.len && now_ns >= c->last_write_ns + 2 * v->interval_ns) {
             c->last_write_ns = now_ns;
             client_flush(c); /* reports held back by vrpn_tcp_interval */
         }
