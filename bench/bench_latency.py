@@ -210,6 +210,8 @@ def main():
     ap.add_argument("--rt", type=int, default=0, metavar="PRIO",
                     help="run emulator, daemon and subscribers SCHED_FIFO at PRIO (chrt -f; needs root or "
                          "CAP_SYS_NICE), as a deployment would (systemd CPUSchedulingPolicy=fifo)")
+    ap.add_argument("--client", choices=["c", "py"], default="c",
+                    help="subscriber: c = bench_subscriber (trackcal-client library), py = this script")
     ap.add_argument("--json")
     ap.add_argument("--markdown")
     ap.add_argument("--keep", action="store_true", help="keep the work directory")
@@ -245,8 +247,11 @@ def main():
         for k in kinds:
             target = sock_path if k == "unix" else "127.0.0.1:%d" % udp_port
             out = os.path.join(work, "sub_%s.bin" % k)
-            p = subprocess.Popen(rt + [sys.executable, os.path.abspath(__file__), "sub", k, target, "--seconds",
-                                  "%.1f" % seconds, "--out", out], stdout=subprocess.PIPE)
+            if a.client == "c":
+                cmd = [os.path.join(a.bin, "bench_subscriber"), k, target]
+            else:
+                cmd = [sys.executable, os.path.abspath(__file__), "sub", k, target]
+            p = subprocess.Popen(rt + cmd + ["--seconds", "%.1f" % seconds, "--out", out], stdout=subprocess.PIPE)
             if p.stdout.readline().strip() != b"ready":
                 raise RuntimeError("%s subscriber did not start" % k)
             subs.append((k, p, out))
@@ -279,7 +284,7 @@ def main():
         ok = ok and r["target_met"]
         results[k] = r
     records = sum(len(v[1]) for v in truth.values())
-    res = dict(config=dict(scene=a.scene, sensors=a.sensors, rate=a.rate, level=a.level, baud=a.baud, rt=a.rt,
+    res = dict(config=dict(scene=a.scene, sensors=a.sensors, rate=a.rate, level=a.level, baud=a.baud, rt=a.rt, client=a.client,
                            seconds=round(seconds, 1), samples=a.samples),
                machine=tb.machine(), load_start=load_start, load_end=load_end, truth_records=records,
                daemon_exit=dstatus, subscribers=results, timing=timing)
@@ -304,6 +309,9 @@ def markdown(r):
             c["scene"], c["sensors"], c["rate"], c["baud"], c["level"], c["seconds"], r["truth_records"],
             "SCHED_FIFO %d (chrt -f) for emulator, daemon and subscribers" % c["rt"] if c.get("rt") else
             "default (SCHED_OTHER)"),
+        "Subscribers: %s, one process each." % (
+            "bench_subscriber (C, trackcal-client library; stamps when tcc_next() returns the POSE)"
+            if c.get("client") == "c" else "bench_latency.py sub (Python; stamps after recv())"),
         "Machine: %s. Load average at start %s, at end %s." % (
             r["machine"], "/".join("%.2f" % v for v in r["load_start"]), "/".join("%.2f" % v for v in r["load_end"])),
         "",
