@@ -237,7 +237,9 @@ def main():
     try:
         tb.wait_for(link, serve)
         env = dict(os.environ, TRACKCALD_TIMING=timing_path)
-        daemon = subprocess.Popen(rt + [a.daemon or os.path.join(a.bin, "trackcald"), "--config", "/dev/null",
+        conf = os.path.join(work, "empty.conf")  # built-in defaults; everything else on the command line
+        open(conf, "w").close()
+        daemon = subprocess.Popen(rt + [a.daemon or os.path.join(a.bin, "trackcald"), "--config", conf,
                                    "--device", "flock:%s,sensors=%d,baud=%d,fast" % (link, a.sensors, a.baud), "--calibration", cal,
                                    "--level", str(a.level), "--unix", sock_path, "--udp", "127.0.0.1:%d" % udp_port,
                                    "--log-level", "notice"], stderr=dlog, env=env)
