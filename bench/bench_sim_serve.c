@@ -81,7 +81,7 @@ int main(int argc, char **argv)
     int sensors = 16;
     const char *truth = NULL, *scene = "clean";
     char sim[PATH_MAX] = "";
-    for (int i = 1; i < argc; i++) {
+    for (int i = 1; i < argc; i += 2) { /* options come in pairs: --name VALUE */
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!v) {
             fprintf(stderr, "usage: bench_sim_serve [--seconds S] [--sensors N] [--rate HZ] "
@@ -104,7 +104,6 @@ int main(int argc, char **argv)
             fprintf(stderr, "bench_sim_serve: unknown option %s\n", a);
             return 2;
         }
-        i++;
     }
     if (!(seconds > 0) || sensors < 1 || sensors > 29 || !(rate > 0)) {
         fprintf(stderr, "bench_sim_serve: bad --seconds/--sensors/--rate\n");

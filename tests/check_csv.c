@@ -18,6 +18,7 @@ typedef struct {
     size_t len, cap;
 } text;
 
+__attribute__((format(printf, 2, 3)))
 static void tprintf(text *t, const char *fmt, ...)
 {
     va_list ap;

@@ -360,6 +360,7 @@ typedef struct {
     int failed;
 } rbuf;
 
+__attribute__((format(printf, 2, 3)))
 static int r_fail(rbuf *r, const char *fmt, ...)
 {
     if (r->failed)

@@ -18,6 +18,7 @@ void tcd_log_set_level(int max_level) { log_max = max_level; }
 
 int tcd_log_enabled(int level) { return level <= log_max; }
 
+__attribute__((format(printf, 2, 3)))
 void tcd_log(int level, const char *fmt, ...)
 {
     if (level > log_max)

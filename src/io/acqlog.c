@@ -15,6 +15,7 @@ static const char *const journal_cols[] = {"i", "j", "k", "x_correct", "y_correc
                                            "n", "sd_pos", "sd_angle_deg"};
 #define NJCOLS ((int)(sizeof journal_cols / sizeof journal_cols[0]))
 
+__attribute__((format(printf, 3, 4)))
 static void seterr(char *err, size_t errlen, const char *fmt, ...)
 {
     if (!err || !errlen)

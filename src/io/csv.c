@@ -11,6 +11,7 @@
 
 #define CSV_MAX_COLS 256
 
+__attribute__((format(printf, 5, 6)))
 static void seterr(char *err, size_t errlen, const char *name, int line, const char *fmt, ...)
 {
     if (!err || errlen == 0)

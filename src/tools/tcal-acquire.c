@@ -184,6 +184,7 @@ typedef struct {
     int64_t last_ui_ns;
 } session;
 
+__attribute__((format(printf, 2, 3)))
 static void say(session *s, const char *fmt, ...)
 {
     va_list ap;
@@ -195,6 +196,7 @@ static void say(session *s, const char *fmt, ...)
     fflush(stdout);
 }
 
+__attribute__((format(printf, 2, 3)))
 static void machine(session *s, const char *fmt, ...)
 {
     if (s->out_mode != OUT_MACHINE)
@@ -206,6 +208,7 @@ static void machine(session *s, const char *fmt, ...)
     fflush(stdout);
 }
 
+__attribute__((format(printf, 2, 3)))
 static void human(session *s, const char *fmt, ...)
 {
     if (s->out_mode != OUT_HUMAN)
