@@ -526,21 +526,22 @@ static int set_value(const struct key_def *k, const char *val, tcd_config *cfg, 
                 snprintf(why, wl, "expected an integer %.0f..%.0f (%s), got '%s'", k->min, k->max, k->what, val);
             return -1;
         }
-        *(int *)(base + k->off) = (int)v;
+        int iv = (int)v;
+        memcpy(base + k->off, &iv, sizeof iv); /* the field's offset comes from offsetof */
         return 0;
     case K_DOUBLE:
         if (parse_double(val, &d) < 0 || d < k->min || d > k->max) {
             snprintf(why, wl, "expected a number %g..%g (%s), got '%s'", k->min, k->max, k->what, val);
             return -1;
         }
-        *(double *)(base + k->off) = d;
+        memcpy(base + k->off, &d, sizeof d);
         return 0;
     case K_BOOL:
         if (parse_bool(val, &b) < 0) {
             snprintf(why, wl, "expected yes or no, got '%s'", val);
             return -1;
         }
-        *(int *)(base + k->off) = b;
+        memcpy(base + k->off, &b, sizeof b);
         return 0;
     case K_STRING:
         if (strlen(val) >= k->size) {
