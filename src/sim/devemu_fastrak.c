@@ -277,10 +277,19 @@ static int parse_numbers(const char *s, double *v, int max)
     return n;
 }
 
+/* A whole number in [lo, hi] (checked before the cast: a huge double cast to int is UB). */
+static int whole_in(double v, int lo, int hi, int *out)
+{
+    if (!(v >= lo && v <= hi) || (double)(int)v != v)
+        return 0;
+    *out = (int)v;
+    return 1;
+}
+
 static int station_arg(double v)
 {
-    int s = (int)v;
-    return (double)s == v && s >= 1 && s <= TCSIM_FASTRAK_MAX_STATIONS ? s : 0;
+    int s;
+    return whole_in(v, 1, TCSIM_FASTRAK_MAX_STATIONS, &s) ? s : 0;
 }
 
 static void line_command(tcsim_fastrak_emu *emu, int64_t now_ns)
@@ -298,8 +307,8 @@ static void line_command(tcsim_fastrak_emu *emu, int64_t now_ns)
         if (n - 1 > TCSIM_FASTRAK_MAX_ITEMS)
             goto bad;
         for (int i = 1; i < n; i++) {
-            int it = (int)v[i];
-            if ((double)it != v[i] || (it != ITEM_SPACE && it != ITEM_CRLF && it != ITEM_POSITION &&
+            int it;
+            if (!whole_in(v[i], 0, 255, &it) || (it != ITEM_SPACE && it != ITEM_CRLF && it != ITEM_POSITION &&
                                        it != ITEM_EULER && it != ITEM_QUATERNION))
                 goto bad;
             items[i - 1] = (uint8_t)it;
