@@ -5,7 +5,7 @@ SANITIZE ?= OFF
 TYPE     ?= RelWithDebInfo
 CMAKE_ARGS ?=
 
-.PHONY: all deps build demo check clean
+.PHONY: all deps build demo check fuzz clean
 
 all: build
 
@@ -23,6 +23,11 @@ demo: build
 check: build
 	@scripts/deps --test
 	@cd $(BUILD) && ctest --output-on-failure --no-tests=error -j2
+
+# Every libFuzzer harness for FUZZ_SECONDS each (default 10), regressions replayed first.
+fuzz: deps
+	@scripts/deps --test
+	@tests/fuzz/run $(or $(FUZZ_SECONDS),10)
 
 clean:
 	rm -rf $(BUILD)

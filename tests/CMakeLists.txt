@@ -43,3 +43,17 @@ foreach(src ${py_srcs})
   set_tests_properties(py_${name} PROPERTIES
     ENVIRONMENT "TCAL_BIN=${PROJECT_BINARY_DIR}/bin;TCAL_SRC=${PROJECT_SOURCE_DIR};PYTHONDONTWRITEBYTECODE=1" TIMEOUT 300)
 endforeach()
+
+# Fuzz harnesses as plain replay programs: tests/fuzz/fuzz_<name>.c built without
+# TRACKCAL_LIBFUZZER has a main() that feeds files to the harness. One ctest per harness
+# replays tests/fuzz/regressions/<name>/ and tests/fuzz/corpus/<name>/ (crashes and
+# invariants here; leaks and UB in the sanitizer build; `make fuzz` runs libFuzzer).
+file(GLOB fuzz_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/fuzz_*.c)
+foreach(src ${fuzz_srcs})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  target_link_libraries(${name} PRIVATE ${TRACKCAL_ALL_LIBS})
+  string(REGEX REPLACE "^fuzz_" "" short ${name})
+  add_test(NAME replay_${name} COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/replay.sh $<TARGET_FILE:${name}> ${short})
+  set_tests_properties(replay_${name} PROPERTIES TIMEOUT 120)
+endforeach()

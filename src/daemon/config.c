@@ -618,7 +618,7 @@ static int set_value(const struct key_def *k, const char *val, tcd_config *cfg, 
         for (;;) {
             const char *comma = strchr(p, ',');
             size_t l = comma ? (size_t)(comma - p) : strlen(p);
-            char name[64];
+            char name[TCD_IGTL_NAME_MAX + 1];
             while (l > 0 && (*p == ' ' || *p == '\t'))
                 p++, l--;
             while (l > 0 && (p[l - 1] == ' ' || p[l - 1] == '\t'))
@@ -627,7 +627,7 @@ static int set_value(const struct key_def *k, const char *val, tcd_config *cfg, 
                 snprintf(why, wl, "expected at most %d names (one per sensor)", TCD_MAX_SENSORS);
                 return -1;
             }
-            if (l >= sizeof name) {
+            if (l > TCD_IGTL_NAME_MAX) {
                 snprintf(why, wl, "expected names of at most %d characters, got '%.40s...'", TCD_IGTL_NAME_MAX, p);
                 return -1;
             }
@@ -638,7 +638,7 @@ static int set_value(const struct key_def *k, const char *val, tcd_config *cfg, 
                          TCD_IGTL_NAME_MAX, name);
                 return -1;
             }
-            snprintf(names[n++], sizeof names[0], "%s", name);
+            memcpy(names[n++], name, l + 1);
             if (!comma)
                 break;
             p = comma + 1;
