@@ -3,6 +3,7 @@
 #include "daemon/config.h"
 #include "daemon/loop.h"
 #include "daemon/log.h"
+#include "physics/scene.h"
 
 #include <errno.h>
 #include <stdio.h>
@@ -75,20 +76,25 @@ static int stderr_is_journal(void)
     return (unsigned long long)st.st_dev == dev && (unsigned long long)st.st_ino == ino;
 }
 
-/* --check-config also loads the calibration file, so a bad blob is found before a restart. */
-static int check_calibration(const tcd_config *cfg)
+/* --check-config loads what the real start loads and cannot retry: the calibration file and
+ * a sim: device's scene (serial ports are reopened at run time, so they are not opened here).
+ * On failure err gets one line naming the file and what is wrong. */
+static int check_startable(const tcd_config *cfg, tcd_calhold *out_cal, char *err, size_t errlen)
 {
-    if (!cfg->calibration[0])
-        return 0;
-    tcd_calhold h;
-    char err[400];
-    if (tcd_calhold_init(&h, cfg, err, sizeof err) < 0) {
-        fprintf(stderr, "trackcald: calibration: %s\n", err);
-        tcd_calhold_fini(&h);
+    char why[400];
+    if (cfg->device.kind == TCD_DEV_SIM) {
+        tcp_scene *scene = NULL;
+        if (tcp_scene_load(cfg->device.path, &scene, why, sizeof why) != TC_OK) {
+            snprintf(err, errlen, "device sim:%s: %s", cfg->device.path, why);
+            return -1;
+        }
+        tcp_scene_destroy(scene);
+    }
+    if (tcd_calhold_init(out_cal, cfg, why, sizeof why) < 0) {
+        snprintf(err, errlen, "calibration %s", why);
+        tcd_calhold_fini(out_cal);
         return -1;
     }
-    printf("  calibration %s: id %08x (%s)\n", cfg->calibration, h.id, h.name);
-    tcd_calhold_fini(&h);
     return 0;
 }
 
@@ -232,21 +238,28 @@ int main(int argc, char **argv)
     tcd_daemon d;
     memset(&d, 0, sizeof d);
     tcd_config_defaults(&d.cfg);
-    char err[512];
+    char err[1024];
     if (load_config_file(config_path, explicit_config, &d.cfg, err, sizeof err) < 0 ||
         apply_overrides(&o, &d.cfg, err, sizeof err) < 0) {
         fprintf(stderr, "trackcald: %s\n", err);
-        if (check_only)
-            fprintf(stderr, "trackcald: configuration invalid\n");
         return 1;
     }
     if (check_only) {
+        /* Everything is checked before anything is printed: no "OK" for a config that fails. */
+        tcd_calhold cal;
+        if (check_startable(&d.cfg, &cal, err, sizeof err) < 0) {
+            fprintf(stderr, "trackcald: %s\n", err);
+            return 1;
+        }
         char dev[300];
         tcd_device_spec_format(&d.cfg.device, dev, sizeof dev);
-        printf("%s: OK\n  device %s\n  calibration %s, level %d\n  unix %s\n  udp %s%s%d\n", config_path, dev,
+        printf("%s: OK\n  device %s\n  calibration %s, level %d\n  unix %s\n", config_path, dev,
                d.cfg.calibration[0] ? d.cfg.calibration : "none", d.cfg.level,
-               d.cfg.unix_path[0] ? d.cfg.unix_path : "none", d.cfg.udp_host[0] ? d.cfg.udp_host : "none",
-               d.cfg.udp_host[0] ? ":" : "", d.cfg.udp_host[0] ? d.cfg.udp_port : 0);
+               d.cfg.unix_path[0] ? d.cfg.unix_path : "none");
+        if (d.cfg.udp_host[0])
+            printf("  udp %s:%d\n", d.cfg.udp_host, d.cfg.udp_port);
+        else
+            printf("  udp none\n");
         if (d.cfg.vrpn_host[0])
             printf("  vrpn %s@%s:%d\n", d.cfg.vrpn_tracker, d.cfg.vrpn_host, d.cfg.vrpn_port);
         else
@@ -263,10 +276,9 @@ int main(int argc, char **argv)
         } else {
             printf("  igtl none\n");
         }
-        if (check_calibration(&d.cfg) < 0) {
-            fprintf(stderr, "trackcald: configuration invalid\n");
-            return 1;
-        }
+        if (cal.calib)
+            printf("  calibration %s: id %08x (%s)\n", d.cfg.calibration, cal.id, cal.name);
+        tcd_calhold_fini(&cal);
         return 0;
     }
     tcd_log_init(d.cfg.log_level, sd);

@@ -15,18 +15,46 @@ CONF
 "$BIN/trackcald" --check-config --config "$WORK/good.conf" >"$WORK/out" || fail "good config rejected"
 grep -q "fastrak:/dev/ttyUSB0,stations=2" "$WORK/out" || fail "device not reported: $(cat "$WORK/out")"
 
+# check_fails WHAT EXPECTED-STDERR-REGEX ARGS...: exit 1, exactly one line on stderr matching the
+# regex, and nothing on stdout (no "OK" for a configuration that cannot start).
+check_fails() {
+    what=$1 re=$2
+    shift 2
+    rc=0
+    "$BIN/trackcald" --check-config "$@" >"$WORK/out" 2>"$WORK/err" || rc=$?
+    [ "$rc" -eq 1 ] || fail "$what gave exit $rc: $(cat "$WORK/err")"
+    [ ! -s "$WORK/out" ] || fail "$what: stdout not empty: $(cat "$WORK/out")"
+    [ "$(wc -l <"$WORK/err")" -eq 1 ] || fail "$what: wanted one line on stderr, got: $(cat "$WORK/err")"
+    grep -Eq "$re" "$WORK/err" || fail "$what: message '$(cat "$WORK/err")' does not match '$re'"
+}
 check_bad() { # FILE-CONTENT EXPECTED-STDERR-REGEX
     printf '%s\n' "$1" >"$WORK/bad.conf"
-    rc=0
-    "$BIN/trackcald" --check-config --config "$WORK/bad.conf" >/dev/null 2>"$WORK/err" || rc=$?
-    [ "$rc" -eq 1 ] || fail "bad config '$1' gave exit $rc"
-    grep -Eq "$2" "$WORK/err" || fail "bad config '$1': message '$(cat "$WORK/err")' does not match '$2'"
+    check_fails "bad config '$1'" "$2" --config "$WORK/bad.conf"
 }
 check_bad $'# x\n[device]\nwatchdog = 100' "bad.conf:3: watchdog: expected a number 0.1..60"
 check_bad $'[unix]\n\nmax_clients = many' "bad.conf:3: max_clients: expected an integer"
 check_bad $'[nosuch]' "bad.conf:1: unknown section"
 check_bad $'level = 7' "bad.conf:1: level: expected a calibration level 0..3"
 check_bad $'device = flock:/dev/ttyS0,sensors=20' "bad.conf:1: device: sensors: expected 1..14"
+
+# A sim: device's scene is loaded as at start: an unknown one fails, naming it.
+check_fails "unknown sim scene" "sim:nosuch: .*nosuch" --config "$WORK/good.conf" --device sim:nosuch
+printf 'sphere oops\n' >"$WORK/bad.scene"
+check_fails "bad scene file" "bad.scene:1: " --config "$WORK/good.conf" --device "sim:$WORK/bad.scene"
+"$BIN/trackcald" --check-config --config "$WORK/good.conf" --device sim:high-warp >"$WORK/out" \
+    || fail "bundled scene high-warp rejected"
+check_fails "missing calibration" "nosuch.tcal: No such file" --config "$WORK/good.conf" \
+    --calibration "$WORK/nosuch.tcal"
+# The real start agrees: the same device fails there too.
+rc=0
+timeout 10 "$BIN/trackcald" --config "$WORK/good.conf" --device sim:nosuch --unix "$WORK/s.sock" \
+    --udp none 2>"$WORK/err" || rc=$?
+[ "$rc" -eq 1 ] && grep -q "nosuch" "$WORK/err" || fail "daemon with sim:nosuch: exit $rc, $(cat "$WORK/err")"
+
+# Disabled outputs print as "none".
+"$BIN/trackcald" --check-config --config "$WORK/good.conf" --udp none --unix "$WORK/s.sock" >"$WORK/out" \
+    || fail "--udp none rejected"
+grep -qx "  udp none" "$WORK/out" || fail "udp none not reported: $(cat "$WORK/out")"
 
 rc=0
 "$BIN/trackcald" --check-config --config "$WORK/nonexistent.conf" 2>"$WORK/err" || rc=$?
@@ -46,9 +74,7 @@ if [ -x "$BIN/tcal-sim" ] && [ -x "$BIN/tcal-build" ]; then
         || fail "good calibration rejected"
     grep -q "id $id" "$WORK/out" || fail "calibration id not reported: $(cat "$WORK/out")"
     head -c 5000 "$WORK/c.tcal" >"$WORK/bad.tcal"
-    rc=0
-    "$BIN/trackcald" --check-config --config "$WORK/good.conf" --calibration "$WORK/bad.tcal" >/dev/null 2>"$WORK/err" || rc=$?
-    [ "$rc" -eq 1 ] && grep -q "bad.tcal" "$WORK/err" || fail "truncated calibration accepted: $(cat "$WORK/err")"
+    check_fails "truncated calibration" "bad.tcal: " --config "$WORK/good.conf" --calibration "$WORK/bad.tcal"
 fi
 rc=0
 "$BIN/trackcald" --bogus 2>/dev/null || rc=$?
