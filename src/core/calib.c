@@ -527,6 +527,17 @@ static void apply_model(const tc_calib *c, int model, tc_vec3 p1, tc_quat q1, tc
     res->level = 3;
 }
 
+/* Region of a level-1 transformed position in the first tetrahedrization (the grid's and
+ * the shell's tets cover the same volume in both, up to their split faces). */
+static int region_of(const tc_calib *c, tc_vec3 p1)
+{
+    double w[4];
+    int t = tc_tetmesh_locate(&c->mesh[0], p1, TC_TET_TOL, w);
+    if (t < 0)
+        return TC_REGION_OUTSIDE;
+    return c->mesh[0].tflags[t] & TC_TET_SHELL ? TC_REGION_SHELL : TC_REGION_GRID;
+}
+
 int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose *in, tc_result *res)
 {
     if (!c || !in || !res)
@@ -545,18 +556,24 @@ int tc_calib_apply(const tc_calib *c, const tc_apply_options *opt, const tc_pose
     res->region = TC_REGION_OUTSIDE;
     if (!c->has_ori)
         res->flags |= TC_FLAG_NO_ORIENTATION;
-    if (opt->level == 0)
-        return TC_OK;
     if (!tc_v3_finite(in->p) || !tc_q_finite(in->q))
-        return TC_ERR_ARG;
+        return opt->level == 0 ? TC_OK : TC_ERR_ARG;
 
     tc_vec3 p1 = tc_rigid_apply_p(&c->rigid, in->p);
     tc_quat q1 = tc_rigid_apply_q(&c->rigid, in->q);
+    if (opt->level <= 1) {
+        /* The region says where the sample is, whatever level was asked for. */
+        res->region = (uint8_t)region_of(c, p1);
+        if (opt->level == 0)
+            return TC_OK;
+        res->pose.p = p1;
+        res->pose.q = q1;
+        res->level = 1;
+        return TC_OK;
+    }
     res->pose.p = p1;
     res->pose.q = q1;
     res->level = 1;
-    if (opt->level == 1)
-        return TC_OK;
     if (model == TC_MODEL_LEVELS)
         apply_levels(c, opt, p1, q1, res);
     else

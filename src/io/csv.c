@@ -132,9 +132,14 @@ int tc_csv_parse(const char *text, size_t len, const char *name, tc_csv *csv, ch
     int have_header = 0;
     if (!name)
         name = "<input>";
+    if (len >= 3 && memcmp(text, "\xEF\xBB\xBF", 3) == 0)
+        pos = 3; /* a UTF-8 byte-order mark, as spreadsheets write */
+    /* Lines end at LF or CR LF; a file with no LF at all ends them at CR (old Mac files). A CR
+     * inside a line of an LF file stays in the line (and is refused where it matters). */
+    const char eol = len > 0 && !memchr(text, '\n', len) ? '\r' : '\n';
     while (pos < len) {
         size_t start = pos;
-        while (pos < len && text[pos] != '\n')
+        while (pos < len && text[pos] != eol)
             pos++;
         size_t end = pos;
         if (pos < len)
@@ -299,6 +304,9 @@ int tc_parse_double(const char *s, double *out)
         return -1;
     char *end;
     errno = 0;
+    /* Decimal only: strtod would also take hex floats ("0x1p3") and "inf"/"nan". */
+    if (strpbrk(s, "xXpP"))
+        return -1;
     double v = strtod(s, &end);
     if (end == s || *end != 0 || !isfinite(v))
         return -1;

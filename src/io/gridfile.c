@@ -85,6 +85,12 @@ static int get_vec(const tc_csv *csv, int r, const int *c, const char *file, tc_
     for (int i = 0; i < 3; i++)
         if (get_num(csv, r, c[i], file, &v[i], err, errlen) != 0)
             return -1;
+    for (int i = 0; i < 3; i++)
+        if (fabs(v[i]) > TC_COORD_MAX) {
+            snprintf(err, errlen, "%s:%d: column '%s': %g is beyond any tracker's range (|x| <= %g)", file,
+                     csv->row_line[r], csv->cols[c[i]], v[i], TC_COORD_MAX);
+            return -1;
+        }
     *out = tc_v3(v[0], v[1], v[2]);
     return 0;
 }
@@ -107,10 +113,22 @@ static int get_quat(const tc_csv *csv, int r, const int *c, const char *file, tc
     return 0;
 }
 
-static void copy_units(const tc_csv *csv, char *units, size_t n)
+static int copy_units(const tc_csv *csv, const char *file, char *units, size_t n, char *err, size_t errlen)
 {
+    static const char *const known[] = {"in", "mm", "cm", "m", "ft"};
     const char *u = tc_csv_meta_get(csv, "units");
     snprintf(units, n, "%s", u ? u : "");
+    if (!u)
+        return 0;
+    for (size_t i = 0; i < sizeof known / sizeof known[0]; i++)
+        if (strcmp(u, known[i]) == 0)
+            return 0;
+    int line = 0;
+    for (int m = 0; m < csv->nmeta; m++)
+        if (strcmp(csv->meta[m].key, "units") == 0)
+            line = csv->meta[m].line;
+    snprintf(err, errlen, "%s:%d: units: expected in, mm, cm, m or ft, got '%s'", file, line, u);
+    return -1;
 }
 
 int tc_gridfile_parse(const char *text, size_t len, const char *name, tc_gridfile *g, char *err,
@@ -209,7 +227,8 @@ int tc_gridfile_parse(const char *text, size_t len, const char *name, tc_gridfil
         }
         g->has_q_correct = 1;
     }
-    copy_units(&csv, g->units, sizeof g->units);
+    if (copy_units(&csv, name, g->units, sizeof g->units, err, errlen) != 0)
+        goto fail;
     memcpy(g->grid.dim, dim, sizeof dim);
     g->grid.correct = g->correct;
     g->grid.tracked = g->tracked;
@@ -286,7 +305,8 @@ int tc_testfile_parse(const char *text, size_t len, const char *name, tc_testfil
         if (hq && get_quat(&csv, r, cq, name, &t->tracked[r].q, err, errlen) != 0)
             goto fail;
     }
-    copy_units(&csv, t->units, sizeof t->units);
+    if (copy_units(&csv, name, t->units, sizeof t->units, err, errlen) != 0)
+        goto fail;
     tc_csv_fini(&csv);
     return 0;
 fail:

@@ -10,6 +10,8 @@
 #include <stddef.h>
 
 #define TC_QUAT_NORM_TOL 1e-3
+/* Coordinates beyond this (in any unit) are no tracker reading: refused as bad input. */
+#define TC_COORD_MAX 1e6
 #define TC_GRID_MAX_DIM 1000
 #define TC_GRID_MAX_POINTS 2000000
 

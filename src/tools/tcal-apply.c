@@ -156,6 +156,12 @@ int main(int argc, char **argv)
                         csv.row_line[r], need[i], csv.cell[r][col[i]]);
                 goto out;
             }
+        for (int i = 0; i < 3; i++)
+            if (fabs(v[i]) > TC_COORD_MAX) {
+                fprintf(stderr, "tcal-apply: %s:%d: column '%s': %g is beyond any tracker's range (|x| <= %g)\n",
+                        in_name, csv.row_line[r], need[i], v[i], TC_COORD_MAX);
+                goto out;
+            }
         tc_pose in = {{v[0], v[1], v[2]}, {v[3], v[4], v[5], v[6]}};
         double qn = tc_q_norm(in.q);
         if (fabs(qn - 1) > TC_QUAT_NORM_TOL) {
@@ -180,7 +186,7 @@ int main(int argc, char **argv)
             if (i)
                 fputc(',', out);
             const char *s = NULL;
-            for (int k = 0; k < 7; k++)
+            for (int k = 0; k < 7 && level > 0; k++) /* level 0: the input's own digits */
                 if (col[k] == i)
                     s = num[k];
             for (int k = 0; k < 3; k++)

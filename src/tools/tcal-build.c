@@ -8,6 +8,7 @@
 #include "trackcal/calib.h"
 
 #include <getopt.h>
+#include <sys/stat.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -152,8 +153,11 @@ static int info(const char *path)
            tc_name_of(tc_names_rigid, o->rigid_method), rot_angle_deg(R), t.x, t.y, t.z);
     printf("level 2       tetrahedrization %s, shell %s (scale %g)\n", tc_name_of(tc_names_tets, o->tets),
            o->shell ? "on" : "off", o->shell_scale);
+    tc_apply_options ao;
+    tc_apply_options_default(cal, &ao);
+    int cap = ao.max_steps; /* the effective cap: the blob's, else the solver's default */
     printf("level 3       %s spline, solver %s (cap %d), position %s, orientation %s\n",
-           tc_name_of(tc_names_end, o->spline_end), tc_name_of(tc_names_solver, o->solver), o->max_steps,
+           tc_name_of(tc_names_end, o->spline_end), tc_name_of(tc_names_solver, o->solver), cap,
            tc_name_of(tc_names_pos, o->pos_interp), tc_name_of(tc_names_ori, o->ori_interp));
     print_models(cal, 14);
     printf("default       %s%s%s%s\n", tc_model_name(tc_calib_default_model(cal)),
@@ -253,6 +257,13 @@ int main(int argc, char **argv)
         return EXIT_USAGE;
     }
     const char *gridpath = argv[optind];
+    struct stat sin, sout;
+    if (stat(gridpath, &sin) == 0 && stat(output, &sout) == 0 && sin.st_dev == sout.st_dev &&
+        sin.st_ino == sout.st_ino) {
+        fprintf(stderr, "tcal-build: -o %s is the grid file itself; refusing to overwrite the measurements\n",
+                output);
+        return EXIT_USAGE;
+    }
     char err[512];
     char *text;
     size_t len;

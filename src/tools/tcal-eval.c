@@ -1,4 +1,5 @@
 /* tcal-eval — the paper's Tables 2-5: error after each calibration level on test points. */
+#include "core/inverse.h"
 #include "core/stats.h"
 #include "core/tcmath.h"
 #include "io/calfile.h"
@@ -233,6 +234,13 @@ int main(int argc, char **argv)
     }
     if (max_steps)
         ao.max_steps = (int)max_steps;
+    if (!ao.max_steps) /* report the cap that applies */
+        ao.max_steps = ao.solver == TC_SOLVER_SIMPLEX ? TC_SIMPLEX_DEFAULT_STEPS : TC_NEWTON_DEFAULT_STEPS;
+    if (prov.units[0] && tf.units[0] && strcmp(prov.units, tf.units) != 0) {
+        fprintf(stderr, "tcal-eval: %s: units '%s' differ from the calibration's '%s' (%s)\n", argv[optind + 1],
+                tf.units, prov.units, argv[optind]);
+        return EXIT_DATA;
+    }
     const char *units0 = prov.units[0] ? prov.units : tf.units[0] ? tf.units : "units";
     if (dump_model) {
         if (!(tc_calib_models(cal) & TC_MODEL_BIT(dump_model))) {

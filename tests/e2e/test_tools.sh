@@ -169,6 +169,45 @@ if [ -w /dev/full ]; then
     ok full-disk
 fi
 
+# ---- hostile and odd inputs ----
+cp "$T/grid.csv" "$T/grid-copy.csv"
+"$BIN/tcal-build" "$T/grid.csv" -o "$T/grid.csv" >/dev/null 2>"$T/err"; rc=$?
+[ $rc -eq 2 ] && grep -q "is the grid file itself" "$T/err" || fail "-o onto the grid: exit $rc $(cat "$T/err")"
+cmp -s "$T/grid.csv" "$T/grid-copy.csv" || fail "-o onto the grid changed the grid"
+printf 'x,y,z,qw,qx,qy,qz\n1.79e308,1,1,1,0,0,0\n' >"$T/huge.csv"
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/huge.csv" >/dev/null 2>"$T/err"; rc=$?
+[ $rc -eq 1 ] && grep -q "huge.csv:2: column 'x'.*beyond" "$T/err" || fail "huge coordinate: exit $rc $(cat "$T/err")"
+printf 'x,y,z,qw,qx,qy,qz\n0x1p3,1,1,1,0,0,0\n' >"$T/hex.csv"
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/hex.csv" >/dev/null 2>"$T/err"; rc=$?
+[ $rc -eq 1 ] && grep -q "hex.csv:2:" "$T/err" || fail "hex float accepted: exit $rc"
+sed "s/^# units: in$/# units: mm/" "$T/test.csv" >"$T/test-mm.csv"
+"$BIN/tcal-eval" "$T/cal.tcal" "$T/test-mm.csv" >/dev/null 2>"$T/err"; rc=$?
+[ $rc -eq 1 ] && grep -q "units 'mm' differ from the calibration's 'in'" "$T/err" || fail "units mismatch: exit $rc $(cat "$T/err")"
+sed "s/^# units: in$/# units: furlong/" "$T/test.csv" >"$T/test-fur.csv"
+"$BIN/tcal-eval" "$T/cal.tcal" "$T/test-fur.csv" >/dev/null 2>"$T/err"; rc=$?
+[ $rc -eq 1 ] && grep -q "test-fur.csv:1: units: expected" "$T/err" || fail "unknown units: exit $rc $(cat "$T/err")"
+# a UTF-8 byte-order mark and CR-only line ends (spreadsheets, old Macs) are read like the plain file
+printf '\xef\xbb\xbf' >"$T/test-bom.csv"; cat "$T/test.csv" >>"$T/test-bom.csv"
+tr '\n' '\r' <"$T/test.csv" >"$T/test-cr.csv"
+"$BIN/tcal-eval" --json "$T/cal.tcal" "$T/test.csv" >"$T/e0.json"
+for v in bom cr; do
+    "$BIN/tcal-eval" --json "$T/cal.tcal" "$T/test-$v.csv" >"$T/e-$v.json" 2>"$T/err" || fail "$v file refused: $(cat "$T/err")"
+    cmp -s "$T/e0.json" "$T/e-$v.json" || fail "$v file evaluates differently"
+done
+# level 0 passes the input's own digits; levels 0 and 1 still say where the sample is
+"$BIN/tcal-apply" "$T/cal.tcal" --level 0 -i "$T/samples.csv" >"$T/l0.csv" || fail "level 0"
+python3 - "$T/samples.csv" "$T/l0.csv" <<'PY' || fail "level 0 changed the digits or reports no region"
+import csv, sys
+a = list(csv.DictReader(open(sys.argv[1]))); b = list(csv.DictReader(open(sys.argv[2])))
+assert len(a) == len(b)
+for r, s in zip(a, b):
+    for k in ("x", "y", "z", "qw", "qx", "qy", "qz"):
+        assert r[k] == s[k], (k, r[k], s[k])
+assert any(s["region"] == "grid" for s in b), "no sample reported in the grid at level 0"
+PY
+grep -q "(cap 20)" <<<"$("$BIN/tcal-build" --info "$T/cal.tcal")" || fail "--info does not show the effective Newton cap"
+ok hostile-inputs
+
 # ---- usage ----
 for t in tcal-build tcal-eval tcal-apply; do
     out=$("$BIN/$t" --help 2>/dev/null); rc=$?
