@@ -180,11 +180,11 @@ int main(int argc, char **argv)
     struct override o;
     memset(&o, 0, sizeof o);
     /* Both "--opt VALUE" and "--opt=VALUE". */
-    const struct { const char *name; const char **dst; } valued[] = {
-        {"--config", NULL},           {"--device", &o.device},   {"--calibration", &o.calibration},
-        {"--level", &o.level},        {"--solver", &o.solver},   {"--unix", &o.unix_path},
-        {"--udp", &o.udp},            {"--watchdog", &o.watchdog}, {"--log-level", &o.log_level},
-        {"--vrpn", &o.vrpn},          {"--igtl", &o.igtl},
+    const struct { const char *name; const char **dst; int none_ok; } valued[] = {
+        {"--config", NULL, 0},           {"--device", &o.device, 0},     {"--calibration", &o.calibration, 1},
+        {"--level", &o.level, 0},        {"--solver", &o.solver, 0},     {"--unix", &o.unix_path, 1},
+        {"--udp", &o.udp, 1},            {"--watchdog", &o.watchdog, 0}, {"--log-level", &o.log_level, 0},
+        {"--vrpn", &o.vrpn, 1},          {"--igtl", &o.igtl, 1},
     };
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
@@ -216,6 +216,12 @@ int main(int argc, char **argv)
                 val = a + nl + 1;
             } else {
                 continue;
+            }
+            /* An empty value is a slip (an unset shell variable), not a way to say "none". */
+            if (val[0] == '\0') {
+                fprintf(stderr, "trackcald: %s: empty value%s\n", valued[k].name,
+                        valued[k].none_ok ? " (use none to disable)" : "");
+                return 2;
             }
             if (valued[k].dst)
                 *valued[k].dst = val;

@@ -76,6 +76,21 @@ if [ -x "$BIN/tcal-sim" ] && [ -x "$BIN/tcal-build" ]; then
     head -c 5000 "$WORK/c.tcal" >"$WORK/bad.tcal"
     check_fails "truncated calibration" "bad.tcal: " --config "$WORK/good.conf" --calibration "$WORK/bad.tcal"
 fi
+# An empty value is a usage error (an unset variable), not "none"; "none" still disables.
+for opt in --unix --udp --vrpn --igtl --calibration --device --config --level; do
+    for form in sep eq; do
+        rc=0
+        if [ $form = sep ]; then
+            "$BIN/trackcald" --check-config --config "$WORK/good.conf" "$opt" "" >/dev/null 2>"$WORK/err" || rc=$?
+        else
+            "$BIN/trackcald" --check-config --config "$WORK/good.conf" "$opt=" >/dev/null 2>"$WORK/err" || rc=$?
+        fi
+        [ "$rc" -eq 2 ] && grep -q -- "$opt: empty value" "$WORK/err" \
+            || fail "empty $opt ($form) gave exit $rc: $(cat "$WORK/err")"
+    done
+done
+"$BIN/trackcald" --check-config --config "$WORK/good.conf" --unix none >"$WORK/out" || fail "--unix none rejected"
+grep -qx "  unix none" "$WORK/out" || fail "--unix none not reported: $(cat "$WORK/out")"
 rc=0
 "$BIN/trackcald" --bogus 2>/dev/null || rc=$?
 [ "$rc" -eq 2 ] || fail "unknown option gave exit $rc, wanted 2"
