@@ -146,6 +146,7 @@ static const struct { const char *section, *key, *value; } bad_values[] = {
     {"device", "device", "flock:/dev/x,baud=1234"},
     {"device", "device", "flock:/dev/x,sensors=15"},
     {"device", "device", "flock:/dev/x,ert,sensors=14"},
+    {"device", "device", "sim:clean,sensors=17"},
     {"device", "device", "flock:/dev/x,sensors=0"},
     {"device", "device", "flock:/dev/x,hemisphere=up"},
     {"device", "device", "flock:/dev/x,range=50"},
@@ -470,7 +471,7 @@ START_TEST(test_vrpn_igtl_keys)
         "vrpn = 0\n", "vrpn = 70000\n", "vrpn = port\n", "vrpn = -5\n", "vrpn = host.example:3883\n",
         "igtl = 1.2.3:5\n", "vrpn_tracker = Tracker 0\n", "vrpn_tracker = Tracker0@host\n",
         "igtl_units = cm\n", "igtl_device_names = ABCDEFGHIJKLMNOPQRSTU\n", "igtl_device_names = a b\n",
-        "igtl_device_names = 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15\n", "vrpn_max_clients = 0\n",
+        "igtl_device_names = 1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17\n", "vrpn_max_clients = 0\n",
         "igtl_max_clients = 1000\n", "[igtl]\nvrpn = 3883\n",
     };
     for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {

@@ -297,7 +297,9 @@ static int spec_option(tcd_device_spec *dev, const char *opt, char *err, size_t 
     }
     if ((strcmp(key, "sensors") == 0 && dev->kind != TCD_DEV_FASTRAK) ||
         (strcmp(key, "stations") == 0 && dev->kind == TCD_DEV_FASTRAK)) {
-        long max = dev->kind == TCD_DEV_FASTRAK ? 4 : TCD_MAX_SENSORS - (dev->ert ? 1 : 0);
+        long max = dev->kind == TCD_DEV_FASTRAK ? 4
+                   : dev->kind == TCD_DEV_FLOCK ? TCD_FLOCK_MAX_UNITS - (dev->ert ? 1 : 0)
+                                                : TCD_MAX_SENSORS;
         if (!val || parse_long(val, 10, &v) < 0 || v < 1 || v > max) {
             snprintf(err, errlen, "%s: expected 1..%ld, got '%s'", key, max, val ? val : "");
             return -1;

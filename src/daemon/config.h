@@ -9,7 +9,10 @@
 
 #define TCD_PATH_MAX 256
 #define TCD_MAX_ALLOW 16
-#define TCD_MAX_SENSORS 14
+/* Sensors per device: Liberty-class loads (16) on the sim device; the Flock bus carries 14
+ * units (13 birds with an extended-range controller), the Fastrak 4 stations. */
+#define TCD_MAX_SENSORS 16
+#define TCD_FLOCK_MAX_UNITS 14
 #define TCD_DEFAULT_JUMP_IN 2.0 /* farther than a hand moves in one 10 ms sample */
 #define TCD_VRPN_NAME_MAX 95    /* VRPN's limit on sender names */
 #define TCD_IGTL_NAME_MAX 20    /* the OpenIGTLink header's device name field */
