@@ -8,7 +8,7 @@
 #     subscribes to a running trackcald: the handshake is dissected, and for every pose
 #     tcal-listen printed, the dissected POSE of the same (frame, sensor) has the same values.
 # tshark missing: installed with apt-get when we are root (debconf: no setuid dumpcap),
-# otherwise the test is skipped with a message.
+# otherwise the test fails with a message (scripts/deps --test installs it).
 . "$(dirname "$0")/daemon_lib.sh"
 LUA=$SRC/proto/trackcal.lua
 
@@ -21,8 +21,7 @@ if ! command -v tshark >/dev/null 2>&1; then
             { apt-get update -q >>"$WORK/apt.log" 2>&1 && apt-get install -y -q tshark >>"$WORK/apt.log" 2>&1; } ||
             { cat "$WORK/apt.log" >&2; fail "could not install tshark"; }
     else
-        echo "SKIP: tshark is not installed and we are not root to install it"
-        exit 0
+        fail "tshark not installed and we are not root to install it (scripts/deps --test installs it)"
     fi
 fi
 echo "$(tshark --version | head -n 1)"

@@ -28,15 +28,21 @@ PYIGTL = "pyigtl==0.3.4"  # pinned in tests/requirements.txt
 
 
 def import_pyigtl():
+    # pyigtl is a test dependency (scripts/deps --test installs it): missing is a failure, not a skip.
     try:
         import pyigtl
+        return pyigtl
     except ImportError:
-        subprocess.run([sys.executable, "-m", "pip", "install", "-q", PYIGTL], check=False)
-        try:
-            import pyigtl
-        except ImportError:
-            pytest.skip("pyigtl not installable here")
-    return pyigtl
+        pass
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "-q", PYIGTL],
+                       capture_output=True, text=True, check=False)
+    try:
+        import pyigtl
+        return pyigtl
+    except ImportError as e:
+        why = "import: %s; pip install exit %d" % (e, r.returncode)
+    pytest.fail(PYIGTL + " not installed and pip could not install it (run scripts/deps --test): " + why,
+                pytrace=False)
 
 
 # ---- an independent decoder ----------------------------------------------------------------
