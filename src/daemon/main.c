@@ -20,7 +20,7 @@ static void usage(FILE *f)
             "usage: trackcald [options]\n"
             "  --config FILE        configuration file (default " DEFAULT_CONFIG ")\n"
             "  --check-config       parse the configuration, report, exit 0/1\n"
-            "  --foreground         stay in the foreground (the default; for systemd and tests)\n"
+            "  -f, --foreground     stay in the foreground (the default; for systemd and tests)\n"
             "  --device SPEC        flock:PATH[,...] | fastrak:PATH[,...] | sim:SCENE[,...]\n"
             "  --calibration FILE   calibration blob (none: publish raw at level 0)\n"
             "  --level 0..3         highest correction level\n"
@@ -31,7 +31,10 @@ static void usage(FILE *f)
             "  --igtl [HOST:]PORT|none  OpenIGTLink TRANSFORM server (default off; PORT alone: 127.0.0.1)\n"
             "  --watchdog SEC       reopen the device after SEC seconds without data\n"
             "  --log-level LEVEL    error | warning | notice | info | debug\n"
-            "  --version            print the version and exit\n");
+            "  --version            print the version and exit\n"
+            "  -h, --help           this text\n"
+            "Values: --opt VALUE or --opt=VALUE; an empty value is a usage error (use none).\n"
+            "Exit status: 0 ok, 1 configuration or runtime error, 2 usage error.\n");
 }
 
 /* Read a file; a missing default config is not an error (built-in defaults apply). */

@@ -91,6 +91,12 @@ for opt in --unix --udp --vrpn --igtl --calibration --device --config --level; d
 done
 "$BIN/trackcald" --check-config --config "$WORK/good.conf" --unix none >"$WORK/out" || fail "--unix none rejected"
 grep -qx "  unix none" "$WORK/out" || fail "--unix none not reported: $(cat "$WORK/out")"
+# Every option the parser in main.c knows is in --help and in trackcald(8).
+"$BIN/trackcald" --help >"$WORK/help" || fail "--help failed"
+for opt in $(grep -o '"--*[a-z][a-z-]*"' "$SRC/src/daemon/main.c" | tr -d '"' | sort -u); do
+    grep -Eq -- "(^|[ ,])$opt([ ,=]|\$)" "$WORK/help" || fail "$opt missing in --help"
+    grep -q -- "$(printf '%s' "$opt" | sed 's/-/\\\\-/g')" "$SRC/man/trackcald.8" || fail "$opt missing in trackcald.8"
+done
 rc=0
 "$BIN/trackcald" --bogus 2>/dev/null || rc=$?
 [ "$rc" -eq 2 ] || fail "unknown option gave exit $rc, wanted 2"
