@@ -35,6 +35,7 @@ static void usage(FILE *f)
             "  --lease MS         UDP lease to request (default %d)\n"
             "  --reload           send RELOAD, print the answer, exit\n"
             "  --set-level N      send SET_LEVEL N (0..3), print the answer, exit\n"
+            "  -h, --help         this text\n"
             "\n"
             "Exit status: 0 success, 1 connection / protocol error or timeout, 2 usage error.\n",
             TCW_DEFAULT_PORT, TCC_DEFAULT_LEASE_MS);
