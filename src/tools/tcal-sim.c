@@ -43,13 +43,13 @@ static const char usage_text[] =
     "  scenes   list the bundled scenes\n"
     "  show     print the parsed scene in scene-file syntax\n"
     "options:\n"
-    "  --grid LxMxN   grid dimensions (default: the scene's)\n"
-    "  --spacing S    grid spacing in inches (default: the scene's)\n"
-    "  --samples N    readings averaged per point (default 1000)\n"
-    "  --points N     test points (default 100)\n"
-    "  --seed N       noise seed (default: the scene's 'seed')\n"
-    "  -o FILE        write FILE atomically instead of standard output\n"
-    "  -h, --help     this text\n";
+    "  --grid LxMxN       grid dimensions (default: the scene's)\n"
+    "  --spacing S        grid spacing in inches (default: the scene's)\n"
+    "  --samples N        readings averaged per point (default 1000)\n"
+    "  --points N         test points (default 100)\n"
+    "  --seed N           noise seed (default: the scene's 'seed')\n"
+    "  -o, --output FILE  write FILE atomically instead of standard output\n"
+    "  -h, --help         this text\n";
 
 static int usage_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
 static int usage_error(const char *fmt, ...)
