@@ -683,6 +683,78 @@ static char *trim(char *s)
     return s;
 }
 
+/* Line a key was set on in this file (0: not set here). */
+static int key_line(const int *seen_line, const char *section, const char *key)
+{
+    for (size_t i = 0; i < NKEYS; i++)
+        if (strcmp(keys[i].section, section) == 0 && strcmp(keys[i].key, key) == 0)
+            return seen_line[i];
+    return 0;
+}
+
+/* The rules of tcd_config_validate, reported as "file:line: key: expected ..." at the later of
+ * the keys involved, so the message points at a line to edit. A rule broken by defaults alone
+ * is left to tcd_config_validate. */
+static int validate_lines(const tcd_config *cfg, const int *seen_line, const char *name, char *err,
+                          size_t errlen)
+{
+    int lmin = key_line(seen_line, "device", "reopen_min"), lmax = key_line(seen_line, "device", "reopen_max");
+    if (cfg->reopen_min > cfg->reopen_max && (lmin || lmax)) {
+        if (lmax > lmin)
+            snprintf(err, errlen, "%s:%d: reopen_max: expected at least reopen_min (%g s), got %g", name, lmax,
+                     cfg->reopen_min, cfg->reopen_max);
+        else
+            snprintf(err, errlen, "%s:%d: reopen_min: expected at most reopen_max (%g s), got %g", name, lmin,
+                     cfg->reopen_max, cfg->reopen_min);
+        return -1;
+    }
+    int lsock = key_line(seen_line, "unix", "socket");
+    if (strlen(cfg->unix_path) >= 108 && lsock) {
+        snprintf(err, errlen, "%s:%d: socket: expected a path shorter than 108 bytes (sun_path)", name, lsock);
+        return -1;
+    }
+    static const char *const outputs[][2] = {
+        {"unix", "socket"}, {"udp", "listen"}, {"udp", "multicast"}, {"vrpn", "vrpn"}, {"igtl", "igtl"}};
+    if (cfg->unix_path[0] == '\0' && cfg->udp_host[0] == '\0' && cfg->multicast_group[0] == '\0' &&
+        cfg->vrpn_host[0] == '\0' && cfg->igtl_host[0] == '\0') {
+        int last = 0;
+        const char *key = NULL;
+        for (size_t i = 0; i < sizeof outputs / sizeof outputs[0]; i++) {
+            int l = key_line(seen_line, outputs[i][0], outputs[i][1]);
+            if (l > last)
+                last = l, key = outputs[i][1];
+        }
+        if (key) {
+            snprintf(err, errlen,
+                     "%s:%d: %s: expected at least one output, but there is no output: unix socket, udp "
+                     "listen, multicast, vrpn and igtl are all disabled",
+                     name, last, key);
+            return -1;
+        }
+    }
+    int lvrpn = key_line(seen_line, "vrpn", "vrpn"), ligtl = key_line(seen_line, "igtl", "igtl"),
+        ludp = key_line(seen_line, "udp", "listen");
+    if (cfg->vrpn_host[0] && cfg->igtl_host[0] && cfg->vrpn_port == cfg->igtl_port && (lvrpn || ligtl)) {
+        if (ligtl > lvrpn)
+            snprintf(err, errlen, "%s:%d: igtl: expected a port other than vrpn's (both on port %d)", name, ligtl,
+                     cfg->vrpn_port);
+        else
+            snprintf(err, errlen, "%s:%d: vrpn: expected a port other than igtl's (both on port %d)", name, lvrpn,
+                     cfg->igtl_port);
+        return -1;
+    }
+    if (cfg->vrpn_host[0] && cfg->udp_host[0] && cfg->vrpn_port == cfg->udp_port && (lvrpn || ludp)) {
+        if (ludp > lvrpn)
+            snprintf(err, errlen, "%s:%d: listen: expected a UDP port other than vrpn's (both on UDP port %d)", name, ludp,
+                     cfg->vrpn_port);
+        else
+            snprintf(err, errlen, "%s:%d: vrpn: expected a UDP port other than udp listen's (both on UDP port %d)", name, lvrpn,
+                     cfg->udp_port);
+        return -1;
+    }
+    return 0;
+}
+
 int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config *cfg, char *err,
                      size_t errlen)
 {
@@ -801,8 +873,10 @@ int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config 
             return -1;
         }
     }
+    if (validate_lines(cfg, seen_line, name, err, errlen) < 0)
+        return -1;
     char why[256];
-    if (tcd_config_validate(cfg, why, sizeof why) < 0) {
+    if (tcd_config_validate(cfg, why, sizeof why) < 0) { /* a rule set only by defaults */
         snprintf(err, errlen, "%s: %s", name, why);
         return -1;
     }

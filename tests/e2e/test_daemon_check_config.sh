@@ -36,6 +36,12 @@ check_bad $'[unix]\n\nmax_clients = many' "bad.conf:3: max_clients: expected an 
 check_bad $'[nosuch]' "bad.conf:1: unknown section"
 check_bad $'level = 7' "bad.conf:1: level: expected a calibration level 0..3"
 check_bad $'device = flock:/dev/ttyS0,sensors=20' "bad.conf:1: device: sensors: expected 1..14"
+# Rules between keys point at the later key's line.
+check_bad $'[device]\nreopen_min = 5\nreopen_max = 1' "bad.conf:3: reopen_max: expected at least reopen_min"
+check_bad $'[unix]\nsocket = none\n[udp]\nlisten = none' "bad.conf:4: listen: expected at least one output"
+check_bad $'vrpn = 3883\nigtl = 3883' "bad.conf:2: igtl: expected a port other than vrpn's"
+check_bad $'[vrpn]\nvrpn = 3884' "bad.conf:2: vrpn: expected a UDP port other than udp listen's"
+check_bad "socket = /tmp/$(printf 'x%.0s' $(seq 120))" "bad.conf:1: socket: expected a path shorter than 108"
 
 # A sim: device's scene is loaded as at start: an unknown one fails, naming it.
 check_fails "unknown sim scene" "sim:nosuch: .*nosuch" --config "$WORK/good.conf" --device sim:nosuch
