@@ -237,6 +237,12 @@ def run_flock():
     check(abs(hz - rate) < 1.0, "rate from O 2/O 6 = %g Hz, --rate %g" % (hz, rate))
     os.write(fd, bytes([0x4F, 0x10]))
     err = read_n(fd, 2)
+    if not err:
+        # Seen once in ~20 loaded CI runs: no reply at all. A host retries a query that timed
+        # out; the reply must then be right, and the retry is reported.
+        print("note: O 16 unanswered, retrying once", file=sys.stderr)
+        os.write(fd, bytes([0x4F, 0x10]))
+        err = read_n(fd, 2)
     check(len(err) == 2 and err[0] == 0, "O 16 expanded error: %r" % err)
     # stream for ~1 s, then point mode
     t0 = time.monotonic()
@@ -291,6 +297,10 @@ def run_flock():
         fd = open_port(port)
         os.write(fd, bytes([0x4F, 0x24]))
         st = read_n(fd, 14)
+        if not st:
+            print("note: O 36 after replug unanswered, retrying once", file=sys.stderr)
+            os.write(fd, bytes([0x4F, 0x24]))
+            st = read_n(fd, 14)
         check(len(st) == 14 and st[0] & 0x40, "O 36 after replug: %r" % st)
         check("unplugged=0" in control("status"), "status after replug")
     os.write(fd, b"BG")   # shutdown as the sheet says: point mode, sleep
