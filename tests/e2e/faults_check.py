@@ -54,8 +54,6 @@ def cmd_record(a):
             chunk = s.recv(65536)
         except socket.timeout:
             continue
-        except InterruptedError:
-            continue
         if not chunk:
             break
         now = time.monotonic_ns()
@@ -372,8 +370,7 @@ def cmd_analyze(a):
 
     # STATUS accounts for the drops: between two STATUS messages of the phase, records_ok grew
     # by exactly the poses received between them, and every record written but not published
-    # shows as a dropped record or a resync (one hunt can cover at most the record it cut and
-    # the next).
+    # shows as a rejected candidate or as a hunt for the next record start (a resync).
     sd = status_delta(status, ev["corrupt_on"] + 100_000_000, ev["corrupt_off"])
     if sd is None:
         fail_later("%s: no two STATUS messages during the corruption phase" % tag)
@@ -389,7 +386,7 @@ def cmd_analyze(a):
             fail_later("%s: records_ok grew by %d but %d poses arrived" % (tag, d["ok"], got))
         if d["dropped"] < 1 or d["bdropped"] < 1:
             fail_later("%s: corruption not counted in STATUS" % tag)
-        if 2 * (d["dropped"] + d["resyncs"]) + 2 < lost:
+        if d["dropped"] + d["resyncs"] < lost:
             fail_later("%s: %d records lost but only %d drops + %d resyncs counted"
                        % (tag, lost, d["dropped"], d["resyncs"]))
 
@@ -440,34 +437,53 @@ def cmd_analyze(a):
     print("%s stall: watchdog line seen %.2f s after the stall began" % (tag, wd))
     if not 1.9 <= wd <= 3.0:
         fail_later("%s: watchdog fired %.2f s into the stall (configured 2 s)" % (tag, wd))
-    during = [p for p in poses if s0 + 100_000_000 < p["t"] < s1]
-    first = next((p for p in poses if p["t"] > s1), None)
-    dev_back = next((r for r in truth if r.t > s0 + 100_000_000), None)
-    if first is None:
+    after = [p for p in poses if s0 - 100_000_000 < p["t"] < ev["unplug"]]
+    gap = max(zip(after, after[1:]), key=lambda ab: ab[1]["t"] - ab[0]["t"], default=None)
+    if gap is None:
         fail_later("%s: no pose after the stall" % tag)
     else:
-        print("%s stall 5 s: first pose %.0f ms after the stall ended (device's first record after it: "
-              "%+.0f ms)" % (tag, (first["t"] - s1) / 1e6, ((dev_back.t if dev_back else s1) - s1) / 1e6))
+        last, first = gap
+        dev_back = next((r for r in truth if r.t > last["t"] + 500_000_000), None)
+        print("%s stall 5 s: poses stop %.0f ms after the command; first pose %.0f ms after the stall "
+              "ended (the device's first record after it: %+.0f ms; daemon's own stamp %+.0f ms)"
+              % (tag, (last["t"] - s0) / 1e6, (first["t"] - s1) / 1e6,
+                 ((dev_back.t if dev_back else s1) - s1) / 1e6, (first["t_mono"] - s1) / 1e6))
+        if last["t"] - s0 > 500_000_000 or first["t"] < s1 - 100_000_000:
+            fail_later("%s: poses during the stall (longest pause %.0f .. %.0f ms after the command)"
+                       % (tag, (last["t"] - s0) / 1e6, (first["t"] - s0) / 1e6))
         # The daemon retries the start-up with a doubling back-off (0.25 s .. 4 s): 2 s
         # intervals by the end of a 5 s stall, plus the start-up itself.
         if first["t"] - s1 > 3_500_000_000:
             fail_later("%s: streaming resumed %.1f s after the stall" % (tag, (first["t"] - s1) / 1e9))
-    if during:
-        fail_later("%s: %d poses during the stall" % (tag, len(during)))
 
-    # (d) unplug 3 s: resume within 2 s of the device returning.
+    # (d) unplug 3 s: resume within 2 s of the device returning. The gap is the longest pause
+    # in the poses after the command; the replug is the command time + 3 s (the emulator then
+    # creates the new pty at once) and, as a cross-check, its first record written after it.
     u0 = ev["unplug"]
     back = u0 + 3_000_000_000
-    rec_back = next((r for r in truth if r.t > u0 + 500_000_000), None)
-    first = next((p for p in poses if p["t"] > u0 + 500_000_000), None)
-    if first is None:
+    after = [p for p in poses if p["t"] > u0 - 100_000_000]
+    gap = max(zip(after, after[1:]), key=lambda ab: ab[1]["t"] - ab[0]["t"], default=None)
+    if gap is None:
         fail_later("%s: no pose after the replug" % tag)
     else:
+        last, first = gap
+        rec_back = next((r for r in truth if r.t > last["t"] + 500_000_000), None)
         ref = rec_back.t if rec_back else back
-        print("%s unplug 3 s: first pose %.0f ms after the replug (unplug + 3 s), %.0f ms after the "
-              "device's first record after the gap" % (tag, (first["t"] - back) / 1e6, (first["t"] - ref) / 1e6))
-        if first["t"] - back > 2_000_000_000:
-            fail_later("%s: streaming resumed %.2f s after the replug (limit 2 s)" % (tag, (first["t"] - back) / 1e9))
+        delay = first["t"] - min(ref, back)
+        print("%s unplug 3 s: poses stop %.0f ms after the command, gap %.0f ms; first pose %.0f ms after "
+              "the replug (unplug + 3 s), %.0f ms after the device's first record after the gap "
+              "(daemon's own stamp: %.0f ms)"
+              % (tag, (last["t"] - u0) / 1e6, (first["t"] - last["t"]) / 1e6, (first["t"] - back) / 1e6,
+                 (first["t"] - ref) / 1e6, (first["t_mono"] - ref) / 1e6))
+        if first["t"] - last["t"] < 2_500_000_000:
+            fail_later("%s: longest pause after the unplug only %.0f ms" % (tag, (first["t"] - last["t"]) / 1e6))
+        # Against the earlier of the two references (the stricter one). With the default
+        # reopen back-off (0.25 s doubling to 4 s) the retries after the hang-up come at
+        # 0.25, 0.75, 1.75, 3.75 s: 0.75 s + start-up after a 3 s unplug. (A longer unplug
+        # would miss 2 s: the next retry is at 7.75 s.)
+        if delay > 2_000_000_000:
+            fail_later("%s: streaming resumed %.2f s after the replug (limit 2 s; see the reopen "
+                       "attempts with trackcald --log-level debug)" % (tag, delay / 1e9))
     if FAILS:
         sys.exit(1)
 

@@ -5,11 +5,14 @@
 # measured against what no check can see; (b) truncated records + garbage bursts -> resync
 # within one record; (c) a 5 s stall -> default 2 s watchdog, reopen, streaming again;
 # (d) unplug 3 s -> streaming within 2 s of the replug; (e) SIGTERM -> exit 0, sockets removed.
-# The matching and the figures are in faults_check.py.
+# The matching and the figures are in faults_check.py. The 0.1 % pass-through goal is not
+# reachable on either device (no checksum: a flipped low data bit gives a plausible pose);
+# faults_check.py asserts the bound an oracle over all single-byte flips justifies instead.
+# Debugging aids: FAULTS_KEEP=DIR keeps logs/truth/poses, FAULTS_PROTOCOLS="flock" runs one,
+# FAULTS_DAEMON_ARGS="--log-level debug" is added to trackcald's command line.
 . "$(dirname "$0")/daemon_lib.sh"
 "$BIN/tcal-sim" serve --help 2>&1 | grep -q -- "--truth-log" || fail "tcal-sim serve not available"
-# FAULTS_KEEP=DIR keeps the logs, truth logs and recorded poses there (debugging aid).
-[ -n "${FAULTS_KEEP:-}" ] && trap 'cp -r "$WORK" "$FAULTS_KEEP"; cleanup' EXIT
+if [ -n "${FAULTS_KEEP:-}" ]; then trap 'cp -r "$WORK" "$FAULTS_KEEP"; cleanup' EXIT; fi
 FC="python3 $SRC/tests/e2e/faults_check.py"
 REC_PID=""
 SERVE_PID=""
@@ -38,7 +41,7 @@ run_protocol() {
     ctl() { $FC ctl "$D/ctl.sock" "$2" >"$D/t" || fail "control '$2' refused"; echo "$1 $(cat "$D/t")" >>"$D/events"; }
 
     local SOCK=$D/t.sock
-    start_daemon --device "$proto:$D/dev,$spec,fast" --unix "$SOCK" --udp none   # default watchdog
+    start_daemon --device "$proto:$D/dev,$spec,fast" --unix "$SOCK" --udp none ${FAULTS_DAEMON_ARGS:-}  # default watchdog
     wait_for_socket "$SOCK"
     wait_for_log ": streaming: streaming" 10
     $FC record "$SOCK" "$D/poses.txt" >"$D/rec.out" &
@@ -68,6 +71,11 @@ run_protocol() {
     sleep 0.5
 
     ctl unplug "unplug 3"
+    # The emulator leaves the link pointing at the closed /dev/pts/N until the replug; on a
+    # shared machine another process may get that pts number within ms and the daemon would
+    # open (and run its start-up against) someone else's pty -- seen here as 1..3 s extra delay.
+    # A real USB-serial node disappears at unplug: remove the link (the emulator re-creates it).
+    rm -f "$D/dev"
     wait_for_log "hang-up" 3
     wait_for_count "streaming again after" $((n_again + 2)) 8
     sleep 0.5
@@ -87,8 +95,13 @@ run_protocol() {
     cp "$WORK/daemon.log" "$D/daemon.log"
 }
 
-run_protocol flock sensors=2
-run_protocol fastrak stations=2
-# No process of ours left.
-for p in $EXTRA_PIDS; do kill -0 "$p" 2>/dev/null && fail "process $p still running"; done
+for proto in ${FAULTS_PROTOCOLS:-flock fastrak}; do
+    case $proto in
+    flock) run_protocol flock sensors=2 ;;
+    fastrak) run_protocol fastrak stations=2 ;;
+    *) fail "unknown protocol $proto" ;;
+    esac
+done
+# No process of ours left (every one was waited for; jobs lists any still running).
+[ -z "$(jobs -rp)" ] || fail "processes still running: $(jobs -rp | tr '\n' ' ')"
 echo "PASS"
