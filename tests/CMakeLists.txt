@@ -28,6 +28,10 @@ endforeach()
 
 # End-to-end tests: every tests/e2e/test_*.sh runs the real binaries.
 file(GLOB e2e_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/e2e/test_*.sh)
+if(TRACKCAL_SANITIZE)
+  # valgrind cannot run ASan-instrumented programs; ASan checks this build's memory itself.
+  list(FILTER e2e_srcs EXCLUDE REGEX "test_daemon_valgrind\\.sh$")
+endif()
 foreach(src ${e2e_srcs})
   get_filename_component(name ${src} NAME_WE)
   add_test(NAME e2e_${name} COMMAND bash ${src})
