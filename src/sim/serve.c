@@ -444,6 +444,10 @@ static void pty_unplug(server *sv, int64_t now, double seconds)
 {
     if (!sv->unplugged) {
         pty_close(sv);
+        /* The device node goes away with the device (as a USB-serial node does): a link left
+         * pointing at the closed /dev/pts/N would reach whatever pty reuses that number. */
+        if (sv->link_path)
+            unlink(sv->link_path);
         sv->unplugged = 1;
         fprintf(stderr, "tcal-sim serve: unplugged for %.3g s\n", seconds);
     }
