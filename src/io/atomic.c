@@ -10,8 +10,45 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+/* Not a regular file (a device such as /dev/null or /dev/stdout, a FIFO): write through it.
+ * Renaming over it would replace the device node itself (as root, /dev/null). */
+static int write_through(const char *path, const void *buf, size_t len, char *err, size_t errlen)
+{
+    int fd = open(path, O_WRONLY);
+    if (fd < 0) {
+        snprintf(err, errlen, "%s: %s", path, strerror(errno));
+        return -1;
+    }
+    const char *p = buf;
+    while (len > 0) {
+        ssize_t n = write(fd, p, len);
+        if (n < 0 && errno == EINTR)
+            continue;
+        if (n <= 0) {
+            snprintf(err, errlen, "%s: write failed: %s", path, strerror(errno));
+            close(fd);
+            return -1;
+        }
+        p += n;
+        len -= (size_t)n;
+    }
+    if (close(fd) != 0) {
+        snprintf(err, errlen, "%s: close failed: %s", path, strerror(errno));
+        return -1;
+    }
+    return 0;
+}
+
 int tc_atomic_write(const char *path, const void *buf, size_t len, char *err, size_t errlen)
 {
+    struct stat st;
+    if (stat(path, &st) == 0 && !S_ISREG(st.st_mode)) {
+        if (S_ISDIR(st.st_mode)) {
+            snprintf(err, errlen, "%s: is a directory", path);
+            return -1;
+        }
+        return write_through(path, buf, len, err, errlen);
+    }
     size_t plen = strlen(path);
     char *tmp = malloc(plen + 16);
     char *dcopy = strdup(path);

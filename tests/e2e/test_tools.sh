@@ -206,6 +206,13 @@ for r, s in zip(a, b):
 assert any(s["region"] == "grid" for s in b), "no sample reported in the grid at level 0"
 PY
 grep -q "(cap 20)" <<<"$("$BIN/tcal-build" --info "$T/cal.tcal")" || fail "--info does not show the effective Newton cap"
+# -o onto a device or FIFO writes through it: renaming over it would replace the node itself
+mkfifo "$T/fifo"
+cat "$T/fifo" >"$T/fifo.out" &
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o "$T/fifo" 2>"$T/err" || fail "-o FIFO: $(cat "$T/err")"
+wait
+[ -p "$T/fifo" ] || fail "-o FIFO replaced the FIFO with a file"
+[ "$(wc -l <"$T/fifo.out")" -eq "$(wc -l <"$T/samples.csv")" ] || fail "-o FIFO: output did not come through"
 ok hostile-inputs
 
 # ---- usage ----
