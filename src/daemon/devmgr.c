@@ -162,6 +162,9 @@ static void close_port(tcd_devmgr *dm)
     dm->fd = -1;
 }
 
+/* How often a missing device node is looked for again. */
+#define ABSENT_POLL_NS 250000000LL
+
 static void schedule_reopen(tcd_devmgr *dm, int64_t now_ns)
 {
     close_port(dm);
@@ -265,6 +268,11 @@ static void open_port(tcd_devmgr *dm, int64_t now_ns)
         }
         set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "cannot open: %s; retrying", why);
         schedule_reopen(dm, now_ns);
+        /* A missing device node (cable pulled) costs nothing to look for: keep looking often,
+         * so the stream is back within a second of the device returning. The long back-off
+         * stays for ports that exist but fail (a device that answers wrongly). */
+        if (access(dm->spec.path, F_OK) != 0 && dm->reopen_at > now_ns + ABSENT_POLL_NS)
+            dm->reopen_at = now_ns + ABSENT_POLL_NS;
         return;
     }
     dm->fd = tct_fd(dm->port);
