@@ -39,6 +39,7 @@ static void usage(FILE *f)
             "  --dump-grid        print the level-1 transform and the grid after level 1 (CSV)\n"
             "  --solver S         level-3 inverse solver (default: the blob's)\n"
             "  --max-steps N      level-3 step cap (default: the blob's)\n"
+            "  -h, --help         this text\n"
             "\n"
             "Exit status: 0 success, 1 bad input data or I/O error, 2 usage error.\n");
 }
