@@ -111,9 +111,8 @@ int tc_acqlog_parse(const char *text, size_t len, const char *name, tc_acqlog *l
         goto fail;
     }
     const char *u = tc_csv_meta_get(&csv, "units");
-    if (u && (strlen(u) >= sizeof log->meta.units || has_control(u))) {
-        seterr(err, errlen, "%s:%d: units: expected a short name (at most %d printable characters)",
-               name, meta_line(&csv, "units"), (int)sizeof log->meta.units - 1);
+    if (u && (strlen(u) >= sizeof log->meta.units || has_control(u) || !tc_units_known(u))) {
+        seterr(err, errlen, "%s:%d: units: expected in, mm, cm, m or ft", name, meta_line(&csv, "units"));
         goto fail;
     }
     snprintf(log->meta.units, sizeof log->meta.units, "%s", u ? u : "");
@@ -160,9 +159,10 @@ int tc_acqlog_parse(const char *text, size_t len, const char *name, tc_acqlog *l
                 goto fail;
             }
         for (int c = 3; c < 13; c++)
-            if (tc_parse_double(csv.cell[r][col[c]], &v[c - 3]) != 0) {
-                seterr(err, errlen, "%s:%d: column '%s': expected a finite number, got '%s'", name,
-                       line, journal_cols[c], csv.cell[r][col[c]]);
+            if (tc_parse_double(csv.cell[r][col[c]], &v[c - 3]) != 0 ||
+                (c < 9 && fabs(v[c - 3]) > TC_COORD_MAX)) {
+                seterr(err, errlen, "%s:%d: column '%s': expected a finite number%s, got '%s'", name, line,
+                       journal_cols[c], c < 9 ? " within +-1e6" : "", csv.cell[r][col[c]]);
                 goto fail;
             }
         if (tc_parse_int(csv.cell[r][col[13]], 1, 100000000, &n) != 0) {
@@ -445,8 +445,8 @@ int tc_acqplan_parse_points(const char *text, size_t len, const char *name, tc_a
         for (int a = 0; a < 3; a++)
             tc_parse_int(csv.cell[r][col[a]], 0, TC_ACQLOG_MAX_DIM - 1, &idx[a]);
         for (int a = 0; a < 3; a++)
-            if (tc_parse_double(csv.cell[r][col[3 + a]], &v[a]) != 0) {
-                seterr(err, errlen, "%s:%d: column '%s': expected a finite number, got '%s'", name,
+            if (tc_parse_double(csv.cell[r][col[3 + a]], &v[a]) != 0 || fabs(v[a]) > TC_COORD_MAX) {
+                seterr(err, errlen, "%s:%d: column '%s': expected a finite number within +-1e6, got '%s'", name,
                        csv.row_line[r], cols[3 + a], csv.cell[r][col[3 + a]]);
                 goto fail;
             }
@@ -460,6 +460,10 @@ int tc_acqplan_parse_points(const char *text, size_t len, const char *name, tc_a
         plan->correct[s] = tc_v3(v[0], v[1], v[2]);
     }
     const char *u = tc_csv_meta_get(&csv, "units");
+    if (u && (strlen(u) >= sizeof plan->units || !tc_units_known(u))) {
+        seterr(err, errlen, "%s:%d: units: expected in, mm, cm, m or ft", name, meta_line(&csv, "units"));
+        goto fail;
+    }
     snprintf(plan->units, sizeof plan->units, "%s", u ? u : "");
     tc_csv_fini(&csv);
     return 0;

@@ -113,16 +113,21 @@ static int get_quat(const tc_csv *csv, int r, const int *c, const char *file, tc
     return 0;
 }
 
-static int copy_units(const tc_csv *csv, const char *file, char *units, size_t n, char *err, size_t errlen)
+int tc_units_known(const char *u)
 {
     static const char *const known[] = {"in", "mm", "cm", "m", "ft"};
-    const char *u = tc_csv_meta_get(csv, "units");
-    snprintf(units, n, "%s", u ? u : "");
-    if (!u)
-        return 0;
     for (size_t i = 0; i < sizeof known / sizeof known[0]; i++)
         if (strcmp(u, known[i]) == 0)
-            return 0;
+            return 1;
+    return 0;
+}
+
+static int copy_units(const tc_csv *csv, const char *file, char *units, size_t n, char *err, size_t errlen)
+{
+    const char *u = tc_csv_meta_get(csv, "units");
+    snprintf(units, n, "%s", u ? u : "");
+    if (!u || tc_units_known(u))
+        return 0;
     int line = 0;
     for (int m = 0; m < csv->nmeta; m++)
         if (strcmp(csv->meta[m].key, "units") == 0)
