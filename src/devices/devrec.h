@@ -28,6 +28,14 @@ enum {
 };
 #define TCD_REC_STATUS_CHAR(flags) ((char)(((flags) >> 8) & 0xFF))
 
+/* Plausibility filter shared by the lexers: 1 if position p of a sensor jumped more than
+ * limit (> 0) from its last accepted one and is to be dropped. After
+ * TCD_JUMP_ACCEPT_AFTER - 1 consecutive rejections the next position is believed (the
+ * sensor really moved: one fast motion must not blank it forever). The caller keeps the
+ * per-sensor state last / have_last / rejects, zeroed at reset. */
+#define TCD_JUMP_ACCEPT_AFTER 3
+int tcd_jump_reject(tc_vec3 p, double limit, tc_vec3 *last, uint8_t *have_last, uint8_t *rejects);
+
 /* Longest byte string a single start-up step sends. */
 #define TCD_ACTION_TX_MAX 64
 #define TCD_ACTION_MSG_MAX 160

@@ -11,7 +11,6 @@
 
 #define NS_PER_MS INT64_C(1000000)
 #define NS_PER_S INT64_C(1000000000)
-#define JUMP_ACCEPT_AFTER 3
 
 void tcd_fastrak_cfg_default(tcd_fastrak_cfg *out_cfg)
 {
@@ -172,16 +171,9 @@ static int check_record(tcd_fastrak_lexer *lx, tcd_record *rec)
     if (!tc_q_finite(q) || !isfinite(norm) || !(fabs(norm - 1.0) < lx->cfg.quat_tol))
         return TCD_FASTRAK_BAD_QUAT;
     int sensor = b[1] - '1';
-    if (lx->cfg.jump_in > 0.0) {
-        if (lx->have_last[sensor] && tc_v3_norm(tc_v3_sub(p, lx->last[sensor])) > lx->cfg.jump_in &&
-            lx->jump_rejects[sensor] + 1 < JUMP_ACCEPT_AFTER) {
-            lx->jump_rejects[sensor]++;
-            return TCD_FASTRAK_BAD_JUMP;
-        }
-        lx->jump_rejects[sensor] = 0;
-        lx->last[sensor] = p;
-        lx->have_last[sensor] = 1;
-    }
+    if (lx->cfg.jump_in > 0.0 && tcd_jump_reject(p, lx->cfg.jump_in, &lx->last[sensor], &lx->have_last[sensor],
+                                                  &lx->jump_rejects[sensor]))
+        return TCD_FASTRAK_BAD_JUMP;
     rec->sensor = sensor;
     rec->pose.p = p;
     rec->pose.q = tc_q(q.w / norm, q.x / norm, q.y / norm, q.z / norm);

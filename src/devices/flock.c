@@ -12,9 +12,6 @@
 #define NS_PER_MS INT64_C(1000000)
 #define NS_PER_S INT64_C(1000000000)
 
-/* Consecutive jump rejections after which we believe the sensor really moved
- * (otherwise one real fast motion would blank the sensor forever). */
-#define JUMP_ACCEPT_AFTER 3
 
 void tcd_flock_cfg_default(tcd_flock_cfg *out_cfg)
 {
@@ -207,16 +204,10 @@ static int decode_candidate(tcd_flock_lexer *lx, tcd_record *rec)
     /* Positions cannot leave [-range, range): the word is a fraction of full scale. */
     tc_vec3 p = tc_v3(v[0] * cfg->range_in, v[1] * cfg->range_in, v[2] * cfg->range_in);
 
-    if (cfg->jump_in > 0.0) {
-        if (lx->have_last[sensor] && tc_v3_norm(tc_v3_sub(p, lx->last[sensor])) > cfg->jump_in &&
-            lx->jump_rejects[sensor] + 1 < JUMP_ACCEPT_AFTER) {
-            lx->jump_rejects[sensor]++;
-            reject(lx, TCD_FLOCK_BAD_JUMP);
-            return 0;
-        }
-        lx->jump_rejects[sensor] = 0;
-        lx->last[sensor] = p;
-        lx->have_last[sensor] = 1;
+    if (cfg->jump_in > 0.0 &&
+        tcd_jump_reject(p, cfg->jump_in, &lx->last[sensor], &lx->have_last[sensor], &lx->jump_rejects[sensor])) {
+        reject(lx, TCD_FLOCK_BAD_JUMP);
+        return 0;
     }
 
     rec->sensor = sensor;
