@@ -604,7 +604,10 @@ static int read_mesh(rbuf *r, tc_calib *c, tc_tetmesh *m)
     }
     if (r->failed)
         return -1;
-    long long nvox = (long long)m->vdim[0] * m->vdim[1] * m->vdim[2];
+    /* Each factor is <= MAX_VOXELS (2^24): check after each product so none overflows. */
+    long long nvox = (long long)m->vdim[0] * m->vdim[1];
+    if (nvox <= MAX_VOXELS)
+        nvox *= m->vdim[2];
     if (nvox > MAX_VOXELS)
         return r_fail(r, "voxel index %dx%dx%d too large", m->vdim[0], m->vdim[1], m->vdim[2]);
     m->voff = r_i32s(r, (size_t)nvox + 1, 0, INT32_MAX, "voxel offsets");
