@@ -1,13 +1,12 @@
-/* publish_udp — UDP subscriptions (SUBSCRIBE → CHALLENGE cookie → CONFIRM → lease) and
- * optional multicast output.
+/* publish_udp — the I/O side of UDP subscriptions and the optional multicast output.
  *
- * Before a peer has echoed a cookie we keep no state for it and answer at most one datagram,
- * never larger than the one received (CHALLENGE 28 bytes < SUBSCRIBE 44), rate-limited in
- * total, so the daemon cannot be used as a reflector. Non-loopback peers must be inside a
- * configured allowed network. */
+ * The protocol rules (cookies, leases, cap, rate limit, no amplification, who may send
+ * control) are the pure udpsub.c; this file receives datagrams, hands them to it, sends the
+ * reply it computed, logs its events and runs the control commands it passes on. */
 #include "daemon/control.h"
 #include "daemon/log.h"
 #include "daemon/publish.h"
+#include "daemon/udpsub.h"
 
 #include <arpa/inet.h>
 #include <errno.h>
@@ -19,121 +18,43 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
-#define CHALLENGES_PER_S 100
-#define LEASE_DEFAULT_MS 5000
-#define LEASE_MIN_MS 1000
-
-typedef struct {
-    struct sockaddr_in addr;
-    uint64_t nonce;
-    uint64_t cookie;
-    uint32_t options;
-    uint32_t seq;
-    uint64_t lost;
-    int64_t expires_ns;
-} usub;
-
 struct tcd_udppub {
     tcd_daemon *d;
     int fd;
     int mfd;                   /* multicast sender, -1 = none */
     struct sockaddr_in mgroup;
     uint32_t mseq;
-    uint8_t key[TCW_COOKIE_KEY_LEN];
-    usub *subs;
-    int nsubs, max_subs;
-    uint32_t max_lease_ms;
-    uint32_t anon_seq;         /* seq of replies to peers that are not subscribed */
-    int64_t bucket_t_ns;       /* CHALLENGE rate limit: token bucket */
-    double bucket;
-    uint64_t challenges_dropped;
+    tcd_udpsub *subs;
 };
 
-static int is_loopback(const struct sockaddr_in *a) { return (ntohl(a->sin_addr.s_addr) >> 24) == 127; }
-
-static int peer_allowed(const tcd_udppub *pub, const struct sockaddr_in *a)
+static struct sockaddr_in sockaddr_of(tcd_udpsub_peer p)
 {
-    return is_loopback(a) || tcd_cidr_match(pub->d->cfg.allow, pub->d->cfg.nallow, ntohl(a->sin_addr.s_addr));
+    struct sockaddr_in a;
+    memset(&a, 0, sizeof a);
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(p.addr);
+    a.sin_port = htons(p.port);
+    return a;
 }
 
-static uint64_t slot_of(int64_t now_ns) { return (uint64_t)(now_ns / 1000000000) / TCW_COOKIE_SLOT_S; }
-
-static uint64_t cookie_for(const tcd_udppub *pub, const struct sockaddr_in *a, int64_t now_ns)
+static void peer_name(tcd_udpsub_peer p, char *buf, size_t len)
 {
-    return tcw_cookie(pub->key, (const uint8_t *)&a->sin_addr.s_addr, 4, ntohs(a->sin_port), slot_of(now_ns));
+    snprintf(buf, len, "%u.%u.%u.%u:%u", p.addr >> 24, (p.addr >> 16) & 255u, (p.addr >> 8) & 255u, p.addr & 255u,
+             p.port);
 }
 
-static int cookie_ok(const tcd_udppub *pub, const struct sockaddr_in *a, int64_t now_ns, uint64_t cookie)
+static void send_to(const tcd_udppub *pub, tcd_udpsub_peer to, const uint8_t *buf, size_t len)
 {
-    return tcw_cookie_check(pub->key, (const uint8_t *)&a->sin_addr.s_addr, 4, ntohs(a->sin_port),
-                            slot_of(now_ns), cookie);
-}
-
-static usub *find_sub(tcd_udppub *pub, const struct sockaddr_in *a)
-{
-    for (int i = 0; i < pub->nsubs; i++)
-        if (pub->subs[i].addr.sin_addr.s_addr == a->sin_addr.s_addr && pub->subs[i].addr.sin_port == a->sin_port)
-            return &pub->subs[i];
-    return NULL;
-}
-
-static void remove_sub(tcd_udppub *pub, usub *s)
-{
-    *s = pub->subs[--pub->nsubs];
-}
-
-static void peer_name(const struct sockaddr_in *a, char *buf, size_t len)
-{
-    char ip[INET_ADDRSTRLEN] = "?";
-    inet_ntop(AF_INET, &a->sin_addr, ip, sizeof ip);
-    snprintf(buf, len, "%s:%u", ip, ntohs(a->sin_port));
-}
-
-/* Encode and send one datagram of msgs; STATUS gets the peer's loss count. */
-static void send_msgs(tcd_udppub *pub, const struct sockaddr_in *to, tcw_msg *msgs, int n, uint32_t *seq,
-                      uint64_t lost, size_t max_len)
-{
-    uint8_t buf[TCW_MAX_DGRAM];
-    size_t used = 0;
-    for (int i = 0; i < n; i++) {
-        if (msgs[i].type == TCW_STATUS)
-            msgs[i].u.status.msgs_lost = lost;
-        msgs[i].seq = *seq;
-        size_t len;
-        if (tcw_encode(&msgs[i], buf + used, (max_len < sizeof buf ? max_len : sizeof buf) - used, &len) != TCW_OK)
-            break;
-        used += len;
-        (*seq)++;
-    }
-    if (used && sendto(pub->fd, buf, used, MSG_DONTWAIT, (const struct sockaddr *)to, sizeof *to) < 0)
+    struct sockaddr_in a = sockaddr_of(to);
+    if (len && sendto(pub->fd, buf, len, MSG_DONTWAIT, (const struct sockaddr *)&a, sizeof a) < 0)
         tcd_debug("udp send: %s", strerror(errno));
 }
 
-static int challenge_allowed(tcd_udppub *pub, int64_t now_ns)
+/* Encode msgs for one peer (its own sequence numbers) and send them in one datagram. */
+static void send_msgs(tcd_udppub *pub, tcd_udpsub_peer to, tcw_msg *msgs, int n)
 {
-    double dt = (double)(now_ns - pub->bucket_t_ns) * 1e-9;
-    pub->bucket_t_ns = now_ns;
-    pub->bucket += dt * CHALLENGES_PER_S;
-    if (pub->bucket > CHALLENGES_PER_S)
-        pub->bucket = CHALLENGES_PER_S;
-    if (pub->bucket < 1) {
-        pub->challenges_dropped++;
-        return 0;
-    }
-    pub->bucket -= 1;
-    return 1;
-}
-
-static void send_challenge(tcd_udppub *pub, const struct sockaddr_in *to, uint64_t nonce, size_t req_len,
-                           int64_t now_ns)
-{
-    if (!challenge_allowed(pub, now_ns))
-        return;
-    tcw_msg m;
-    tcw_msg_init(&m, TCW_CHALLENGE, 0);
-    m.u.challenge.nonce = nonce;
-    m.u.challenge.cookie = cookie_for(pub, to, now_ns);
-    send_msgs(pub, to, &m, 1, &pub->anon_seq, 0, req_len); /* never larger than the request */
+    uint8_t buf[TCW_MAX_DGRAM];
+    send_to(pub, to, buf, tcd_udpsub_encode(pub->subs, to, msgs, n, buf, sizeof buf));
 }
 
 int tcd_udppub_create(tcd_daemon *d, tcd_udppub **out_pub, char *err, size_t errlen)
@@ -147,17 +68,20 @@ int tcd_udppub_create(tcd_daemon *d, tcd_udppub **out_pub, char *err, size_t err
     pub->d = d;
     pub->fd = -1;
     pub->mfd = -1;
-    pub->max_subs = cfg->udp_max_subscribers;
-    pub->max_lease_ms = (uint32_t)(cfg->udp_lease * 1000);
-    pub->subs = calloc((size_t)pub->max_subs, sizeof *pub->subs);
-    pub->bucket = CHALLENGES_PER_S;
-    pub->bucket_t_ns = tcd_now_mono();
-    if (!pub->subs) {
-        snprintf(err, errlen, "out of memory");
+    tcd_udpsub_limits lim;
+    memset(&lim, 0, sizeof lim);
+    lim.max_subs = cfg->udp_max_subscribers;
+    lim.max_lease_ms = (uint32_t)(cfg->udp_lease * 1000);
+    lim.control = cfg->udp_control;
+    lim.nallow = cfg->nallow;
+    memcpy(lim.allow, cfg->allow, sizeof lim.allow);
+    uint8_t key[TCW_COOKIE_KEY_LEN];
+    if (getrandom(key, sizeof key, 0) != (ssize_t)sizeof key) {
+        snprintf(err, errlen, "getrandom: %s", strerror(errno));
         goto fail;
     }
-    if (getrandom(pub->key, sizeof pub->key, 0) != (ssize_t)sizeof pub->key) {
-        snprintf(err, errlen, "getrandom: %s", strerror(errno));
+    if (tcd_udpsub_create(&lim, key, tcd_now_mono(), &pub->subs) != TCW_OK) {
+        snprintf(err, errlen, "udp: cannot create the subscriber table (max_subscribers %d)", lim.max_subs);
         goto fail;
     }
     if (cfg->udp_host[0]) {
@@ -174,7 +98,7 @@ int tcd_udppub_create(tcd_daemon *d, tcd_udppub **out_pub, char *err, size_t err
             snprintf(err, errlen, "udp: bind %s:%d: %s", cfg->udp_host, cfg->udp_port, strerror(errno));
             goto fail;
         }
-        if (!is_loopback(&sa) && cfg->nallow == 0)
+        if (!tcd_udpsub_is_loopback(ntohl(sa.sin_addr.s_addr)) && cfg->nallow == 0)
             tcd_warn("udp: listening on %s:%d but no allowed networks: only loopback peers can subscribe",
                      cfg->udp_host, cfg->udp_port);
     }
@@ -205,107 +129,51 @@ void tcd_udppub_destroy(tcd_udppub *pub)
         close(pub->fd);
     if (pub->mfd >= 0)
         close(pub->mfd);
-    free(pub->subs);
+    tcd_udpsub_destroy(pub->subs);
     free(pub);
 }
 
 int tcd_udppub_fd(const tcd_udppub *pub) { return pub ? pub->fd : -1; }
-int tcd_udppub_nsubscribers(const tcd_udppub *pub) { return pub ? pub->nsubs : 0; }
+int tcd_udppub_nsubscribers(const tcd_udppub *pub) { return pub ? tcd_udpsub_count(pub->subs) : 0; }
 
-static uint32_t grant_lease(const tcd_udppub *pub, uint32_t req)
+/* Carry out what the pure handler decided for one datagram: its reply first, then the
+ * events in order (log lines, control commands with their replies). */
+static void run_actions(tcd_udppub *pub, const tcd_udpsub_actions *act)
 {
-    uint32_t l = req ? req : LEASE_DEFAULT_MS;
-    if (l < LEASE_MIN_MS)
-        l = LEASE_MIN_MS;
-    if (l > pub->max_lease_ms)
-        l = pub->max_lease_ms;
-    return l;
-}
-
-static void on_confirm(tcd_udppub *pub, const struct sockaddr_in *from, const tcw_msg *m, size_t dgram_len,
-                       int64_t now_ns)
-{
-    const tcw_subscribe_confirm *c = &m->u.confirm;
-    if (!cookie_ok(pub, from, now_ns, c->cookie)) {
-        send_challenge(pub, from, c->nonce, dgram_len, now_ns);
-        return;
-    }
-    usub *s = find_sub(pub, from);
-    int fresh = 0;
-    if (!s) {
-        if (pub->nsubs == pub->max_subs) {
-            tcw_msg e;
-            tcd_control_error(&e, m, TCW_E_FULL, "full");
-            send_msgs(pub, from, &e, 1, &pub->anon_seq, 0, TCW_MAX_DGRAM);
-            return;
-        }
-        s = &pub->subs[pub->nsubs++];
-        memset(s, 0, sizeof *s);
-        s->addr = *from;
-        fresh = 1;
-    }
-    uint32_t lease = grant_lease(pub, c->lease_ms);
-    s->nonce = c->nonce;
-    s->cookie = c->cookie;
-    s->options = c->options & (TCW_OPT_RAW | TCW_OPT_STATUS);
-    s->expires_ns = now_ns + (int64_t)lease * 1000000;
-    tcw_msg r[2];
-    tcw_msg_init(&r[0], TCW_SUBSCRIBED, 0);
-    r[0].u.subscribed.lease_ms = lease;
-    r[0].u.subscribed.options = s->options;
-    r[0].u.subscribed.nonce = c->nonce;
-    int n = 1;
-    if (fresh) {
-        tcw_msg_init(&r[1], TCW_STATUS, 0);
-        tcd_daemon_status(pub->d, &r[1].u.status);
-        n = 2;
-        char who[48];
-        peer_name(from, who, sizeof who);
-        tcd_info("udp subscriber %s added (lease %u ms, %d of %d)", who, lease, pub->nsubs, pub->max_subs);
-    }
-    send_msgs(pub, from, r, n, &s->seq, s->lost, TCW_MAX_DGRAM);
-}
-
-static void on_message(tcd_udppub *pub, const struct sockaddr_in *from, const tcw_msg *m, size_t dgram_len,
-                       int *answered, int64_t now_ns)
-{
-    switch (m->type) {
-    case TCW_SUBSCRIBE:
-        if (!*answered) {
-            send_challenge(pub, from, m->u.subscribe.nonce, dgram_len, now_ns);
-            *answered = 1;
-        }
-        return;
-    case TCW_SUBSCRIBE_CONFIRM:
-        if (!*answered) {
-            on_confirm(pub, from, m, dgram_len, now_ns);
-            *answered = 1;
-        }
-        return;
-    case TCW_UNSUBSCRIBE: {
-        usub *s = find_sub(pub, from);
-        if (s && (m->u.unsubscribe.cookie == s->cookie || cookie_ok(pub, from, now_ns, m->u.unsubscribe.cookie))) {
-            char who[48];
-            peer_name(from, who, sizeof who);
+    send_to(pub, act->reply_to, act->reply, act->reply_len);
+    for (int i = 0; i < act->nev; i++) {
+        const tcd_udpsub_event *e = &act->ev[i];
+        char who[32];
+        peer_name(e->peer, who, sizeof who);
+        switch (e->kind) {
+        case TCD_UDPSUB_ADDED:
+            tcd_info("udp subscriber %s added (lease %u ms, %d of %d)", who, e->lease_ms, e->nsubs,
+                     pub->d->cfg.udp_max_subscribers);
+            break;
+        case TCD_UDPSUB_REMOVED:
             tcd_info("udp subscriber %s left", who);
-            remove_sub(pub, s);
+            break;
+        case TCD_UDPSUB_FULL:
+            tcd_debug("udp: %s refused: %d subscribers already", who, e->nsubs);
+            break;
+        case TCD_UDPSUB_CONTROL: {
+            tcd_replies r;
+            tcd_control_handle(pub->d, &e->req, 1, &r);
+            send_msgs(pub, e->peer, r.msg, r.n);
+            break;
         }
-        return;
+        default: /* renewals and rate-limited replies: too frequent to log */
+            break;
+        }
     }
-    default:
-        break;
-    }
-    if (tcd_control_is_command(m->type) && is_loopback(from) && pub->d->cfg.udp_control) {
-        tcd_replies r;
-        tcd_control_handle(pub->d, m, 1, &r);
-        usub *s = find_sub(pub, from);
-        send_msgs(pub, from, r.msg, r.n, s ? &s->seq : &pub->anon_seq, s ? s->lost : 0, TCW_MAX_DGRAM);
-    }
-    /* everything else (client-only types, control from elsewhere): dropped silently */
 }
 
 void tcd_udppub_readable(tcd_udppub *pub, int64_t now_ns)
 {
+    tcd_udppub_expire(pub, now_ns); /* a renewal after the lease ended starts afresh */
+    tcw_status_msg status;
+    int have_status = 0;
+    static tcd_udpsub_actions act; /* ~2 KiB + events: one loop thread, keep it off the stack */
     for (int budget = 0; budget < 64; budget++) {
         uint8_t buf[TCW_MAX_MSG_LEN];
         struct sockaddr_in from;
@@ -313,27 +181,15 @@ void tcd_udppub_readable(tcd_udppub *pub, int64_t now_ns)
         ssize_t r = recvfrom(pub->fd, buf, sizeof buf, MSG_DONTWAIT, (struct sockaddr *)&from, &fl);
         if (r < 0)
             return; /* EAGAIN, or an ICMP error from a vanished peer */
-        if (fl < sizeof from || from.sin_family != AF_INET || !peer_allowed(pub, &from))
+        if (fl < sizeof from || from.sin_family != AF_INET)
             continue;
-        size_t off = 0;
-        int answered = 0;
-        while (off < (size_t)r) {
-            tcw_msg m;
-            size_t used = 0;
-            int rc = tcw_decode(buf + off, (size_t)r - off, &m, &used);
-            if (rc == TCW_OK)
-                on_message(pub, &from, &m, (size_t)r, &answered, now_ns);
-            else if (rc == TCW_ERR_VERSION && !answered) {
-                /* Answer in our version, within the request's size. */
-                tcw_msg e;
-                tcd_control_error(&e, &m, TCW_E_BAD_VERSION, "");
-                send_msgs(pub, &from, &e, 1, &pub->anon_seq, 0, (size_t)r);
-                answered = 1;
-            }
-            if (used == 0)
-                break; /* truncated or bad length: the rest of the datagram is unusable */
-            off += used;
+        if (!have_status) { /* what a new subscriber gets; once per wake-up is fresh enough */
+            tcd_daemon_status(pub->d, &status);
+            have_status = 1;
         }
+        tcd_udpsub_peer peer = {ntohl(from.sin_addr.s_addr), ntohs(from.sin_port)};
+        tcd_udpsub_datagram(pub->subs, buf, (size_t)r, peer, now_ns, &status, &act);
+        run_actions(pub, &act);
     }
 }
 
@@ -358,10 +214,10 @@ static uint64_t send_frame(int fd, const struct sockaddr_in *to, const tcd_batch
 void tcd_udppub_frame(tcd_udppub *pub, const tcd_batch *b, int64_t now_ns)
 {
     tcd_udppub_expire(pub, now_ns);
-    for (int i = 0; i < pub->nsubs; i++) {
-        usub *s = &pub->subs[i];
-        s->lost += send_frame(pub->fd, &s->addr, b, (s->options & TCW_OPT_RAW) ? TCD_BATCH_RAW : TCD_BATCH_PLAIN,
-                              &s->seq);
+    for (int i = 0; i < tcd_udpsub_count(pub->subs); i++) {
+        tcd_udpsub_sub *s = tcd_udpsub_at(pub->subs, i);
+        struct sockaddr_in to = sockaddr_of(s->peer);
+        s->lost += send_frame(pub->fd, &to, b, (s->options & TCW_OPT_RAW) ? TCD_BATCH_RAW : TCD_BATCH_PLAIN, &s->seq);
     }
     if (pub->mfd >= 0)
         send_frame(pub->mfd, &pub->mgroup, b, pub->d->cfg.publish_raw ? TCD_BATCH_RAW : TCD_BATCH_PLAIN,
@@ -372,13 +228,13 @@ void tcd_udppub_status(tcd_udppub *pub, int periodic, int64_t now_ns)
 {
     tcd_udppub_expire(pub, now_ns);
     tcw_msg m;
-    for (int i = 0; i < pub->nsubs; i++) {
-        usub *s = &pub->subs[i];
+    for (int i = 0; i < tcd_udpsub_count(pub->subs); i++) {
+        tcd_udpsub_sub *s = tcd_udpsub_at(pub->subs, i);
         if (periodic && !(s->options & TCW_OPT_STATUS))
             continue;
         tcw_msg_init(&m, TCW_STATUS, 0);
         tcd_daemon_status(pub->d, &m.u.status);
-        send_msgs(pub, &s->addr, &m, 1, &s->seq, s->lost, TCW_MAX_DGRAM);
+        send_msgs(pub, s->peer, &m, 1);
     }
     if (pub->mfd >= 0) {
         uint8_t buf[TCW_MAX_DGRAM];
@@ -394,23 +250,12 @@ void tcd_udppub_status(tcd_udppub *pub, int periodic, int64_t now_ns)
 
 void tcd_udppub_expire(tcd_udppub *pub, int64_t now_ns)
 {
-    for (int i = 0; i < pub->nsubs;) {
-        if (pub->subs[i].expires_ns <= now_ns) {
-            char who[48];
-            peer_name(&pub->subs[i].addr, who, sizeof who);
-            tcd_info("udp subscriber %s: lease expired", who);
-            remove_sub(pub, &pub->subs[i]);
-        } else {
-            i++;
-        }
+    tcd_udpsub_peer p;
+    while (tcd_udpsub_expire_one(pub->subs, now_ns, &p)) {
+        char who[32];
+        peer_name(p, who, sizeof who);
+        tcd_info("udp subscriber %s: lease expired", who);
     }
 }
 
-int64_t tcd_udppub_deadline(const tcd_udppub *pub)
-{
-    int64_t t = INT64_MAX;
-    for (int i = 0; pub && i < pub->nsubs; i++)
-        if (pub->subs[i].expires_ns < t)
-            t = pub->subs[i].expires_ns;
-    return t;
-}
+int64_t tcd_udppub_deadline(const tcd_udppub *pub) { return pub ? tcd_udpsub_deadline(pub->subs) : INT64_MAX; }
