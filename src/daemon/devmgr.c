@@ -4,6 +4,7 @@
 #include "daemon/batch.h"
 #include "daemon/log.h"
 #include "daemon/simdev.h"
+#include "daemon/timing.h"
 #include "devices/fastrak.h"
 #include "devices/flock.h"
 #include "transport/transport.h"
@@ -388,6 +389,7 @@ static void read_port(tcd_devmgr *dm, int64_t now_ns, tcd_frame_fn fn, void *ctx
                 }
                 if (dm->state != TCW_DEV_STREAMING || strncmp(dm->text, "streaming", 9) != 0)
                     set_state(dm, TCW_DEV_STREAMING, TCD_LOG_NOTICE, "streaming");
+                tcd_timing_lexed(); /* splits read + lex from calibrate in the timing report */
                 deliver(dm, recs, nrec, now_ns, fn, ctx);
             }
         }
