@@ -417,6 +417,82 @@ static void gen_igtl(void)
 #endif
 }
 
+/* fuzz_control: byte 0 = circumstances (see the harness), then requests. */
+static void gen_control(void)
+{
+    uint8_t all[CAP];
+    size_t n = 0;
+    tcw_msg m;
+    tcw_msg_init(&m, TCW_RELOAD, 1);
+    n += enc(&m, all + n, sizeof all - n);
+    tcw_msg_init(&m, TCW_GET_STATUS, 2);
+    n += enc(&m, all + n, sizeof all - n);
+    for (int lv = 0; lv <= 4; lv++) {
+        tcw_msg_init(&m, TCW_SET_LEVEL, (uint32_t)(3 + lv));
+        m.u.set_level.level = (uint8_t)(lv > 3 ? 3 : lv);
+        size_t at = n;
+        n += enc(&m, all + n, sizeof all - n);
+        all[at + TCW_HEADER_LEN] = (uint8_t)lv; /* 4: out of range, which the encoder refuses */
+    }
+    tcw_msg_init(&m, TCW_SUBSCRIBE, 9);
+    m.u.subscribe.nonce = 77;
+    n += enc(&m, all + n, sizeof all - n);
+    static const uint8_t circ[] = {0x03, 0x01, 0x00, 0x07, 0xff};
+    for (size_t i = 0; i < sizeof circ; i++) {
+        char name[32];
+        snprintf(name, sizeof name, "requests-%02x", circ[i]);
+        put("control", name, &circ[i], 1, all, n);
+    }
+}
+
+/* fuzz_udpsub: byte 0 = limits, then steps (op, dt[, len16, datagram]). */
+static size_t step_raw(uint8_t *dst, uint8_t peer, uint8_t dt, const tcw_msg *m)
+{
+    uint8_t b[TCW_MAX_MSG_LEN];
+    size_t n = enc(m, b, sizeof b);
+    dst[0] = (uint8_t)(24 << 3 | peer);
+    dst[1] = dt;
+    dst[2] = (uint8_t)(n >> 8);
+    dst[3] = (uint8_t)n;
+    memcpy(dst + 4, b, n);
+    return 4 + n;
+}
+
+static void gen_udpsub(void)
+{
+    uint8_t s[CAP];
+    size_t n = 0;
+    tcw_msg m;
+    for (uint8_t peer = 0; peer < 8; peer++) { /* every peer: SUBSCRIBE, then an honest CONFIRM */
+        tcw_msg_init(&m, TCW_SUBSCRIBE, 1);
+        m.u.subscribe.lease_ms = 5000;
+        m.u.subscribe.nonce = 1000u + peer;
+        n += step_raw(s + n, peer, 3, &m);
+        s[n++] = (uint8_t)(13 << 3 | peer); /* CONFIRM, lease 3 s */
+        s[n++] = 2;
+    }
+    s[n++] = 0;  /* stream to a subscriber */
+    s[n++] = 1;
+    tcw_msg_init(&m, TCW_GET_STATUS, 5);
+    n += step_raw(s + n, 0, 1, &m);
+    tcw_msg_init(&m, TCW_SET_LEVEL, 6);
+    m.u.set_level.level = 2;
+    n += step_raw(s + n, 1, 1, &m);
+    s[n++] = (uint8_t)(8 << 3 | 0); /* UNSUBSCRIBE */
+    s[n++] = 1;
+    s[n++] = (uint8_t)(5 << 3 | 0); /* a long pause: the rest expire */
+    s[n++] = 0;
+    tcw_msg_init(&m, TCW_UNSUBSCRIBE, 7);
+    m.u.unsubscribe.cookie = 12345;
+    n += step_raw(s + n, 4, 200, &m);
+    static const uint8_t lim[] = {0x00, 0x0b, 0xf3, 0x48};
+    for (size_t i = 0; i < sizeof lim; i++) {
+        char name[32];
+        snprintf(name, sizeof name, "session-%02x", lim[i]);
+        put("udpsub", name, &lim[i], 1, s, n);
+    }
+}
+
 int main(int argc, char **argv)
 {
     if (argc != 2) {
@@ -431,5 +507,7 @@ int main(int argc, char **argv)
     gen_scenes();
     gen_vrpn();
     gen_igtl();
+    gen_control();
+    gen_udpsub();
     return 0;
 }
