@@ -2,6 +2,9 @@
  * (the paper's size, 4.1 spacing) and a warped 25x25x25 grid, with the transition shell.
  * The voxel index should make the cost independent of grid size; the budget is 0.3 us
  * per sample for the average of both tetrahedrizations (two lookups) on the small grid.
+ * Three sample streams: uniform over the grid (every sample somewhere new: on the big mesh a
+ * cache-miss stress test, bounded by memory latency — see bench_memlat), one moving sensor,
+ * and 16 moving sensors taking turns (what a device frame of 16 birds delivers).
  *
  * usage: bench_level2 [samples [runs]]   (defaults 1000000 and 7; median of the runs) */
 #include <stdio.h>
@@ -115,16 +118,19 @@ static void make_uniform_samples(const grid *g, tc_vec3 *out, int n)
     }
 }
 
-/* A sensor moving through the grid: steps of up to 0.05 cell per sample (about 1 m/s at
- * 120 Hz on a 4.1 in grid), reflected at the grid's faces. */
-static void make_walk_samples(const grid *g, tc_vec3 *out, int n)
+/* nsensors (<= 16) sensors moving through the grid, their samples interleaved as a device
+ * frame delivers them: steps of up to 0.05 cell per sample (about 1 m/s at 120 Hz on a
+ * 4.1 in grid), reflected at the grid's faces. */
+static void make_walk_samples(const grid *g, tc_vec3 *out, int n, int nsensors)
 {
-    double x[3], v[3];
-    for (int a = 0; a < 3; a++) {
-        x[a] = rnd() * (g->dim[a] - 1);
-        v[a] = 0;
-    }
+    double xs[16][3], vs[16][3];
+    for (int k = 0; k < nsensors; k++)
+        for (int a = 0; a < 3; a++) {
+            xs[k][a] = rnd() * (g->dim[a] - 1);
+            vs[k][a] = 0;
+        }
     for (int s = 0; s < n; s++) {
+        double *x = xs[s % nsensors], *v = vs[s % nsensors]; /* sensors take turns, as in a frame */
         for (int a = 0; a < 3; a++) {
             v[a] = 0.9 * v[a] + 0.1 * 0.05 * (2 * rnd() - 1) * 3;
             v[a] = fmax(-0.05, fmin(0.05, v[a]));
@@ -202,6 +208,7 @@ typedef struct {
     double one, avg;         /* uniform samples */
     double one_best, avg_best; /* their fastest runs */
     double walk_one, walk_avg; /* moving-sensor samples */
+    double multi_one, multi_avg; /* 16 moving sensors, interleaved */
     int missed;
 } bench_result;
 
@@ -233,21 +240,26 @@ static int bench_grid(int l, int m, int n, int nsamples, int runs, bench_result 
     double cand = mean_candidates(&ma, pts, nsamples);
     out->one = time_lookups(&ma, NULL, pts, nsamples, runs, &missed[0], &out->one_best);
     out->avg = time_lookups(&ma, &mb, pts, nsamples, runs, &missed[1], &out->avg_best);
-    make_walk_samples(&g, pts, nsamples);
+    make_walk_samples(&g, pts, nsamples, 1);
     double best;
     out->walk_one = time_lookups(&ma, NULL, pts, nsamples, runs, &missed[2], &best);
     out->walk_avg = time_lookups(&ma, &mb, pts, nsamples, runs, &missed[3], &best);
-    out->missed = missed[0] + missed[1] + missed[2] + missed[3];
+    int missed16[2];
+    make_walk_samples(&g, pts, nsamples, 16);
+    out->multi_one = time_lookups(&ma, NULL, pts, nsamples, runs, &missed16[0], &best);
+    out->multi_avg = time_lookups(&ma, &mb, pts, nsamples, runs, &missed16[1], &best);
+    out->missed = missed[0] + missed[1] + missed[2] + missed[3] + missed16[0] + missed16[1];
     printf("grid %2dx%2dx%2d + shell: %d tets, voxels %dx%dx%d, %.1f tets/voxel (max %d), "
            "%.1f MB per mesh, built in %.1f ms\n"
            "    candidates in the sample's voxel: %.1f on average\n"
            "    uniform samples: one lookup (A) %7.1f ns, average of A and B %7.1f ns"
            "   (fastest run %.1f, %.1f)\n"
            "    moving sensor:   one lookup (A) %7.1f ns, average of A and B %7.1f ns\n"
+           "    16 moving sensors, interleaved: one lookup (A) %7.1f ns, average of A and B %7.1f ns\n"
            "    (%d samples, median of %d runs, %d not found)\n",
            l, m, n, ma.ntets, ma.vdim[0], ma.vdim[1], ma.vdim[2], (double)ma.nvtet / nvox, maxlist,
            bytes / 1e6, build_ms, cand, out->one, out->avg, out->one_best, out->avg_best,
-           out->walk_one, out->walk_avg, nsamples, runs, out->missed);
+           out->walk_one, out->walk_avg, out->multi_one, out->multi_avg, nsamples, runs, out->missed);
     free(pts);
     tc_tetmesh_fini(&ma);
     tc_tetmesh_fini(&mb);
@@ -267,8 +279,11 @@ int main(int argc, char **argv)
     if (bench_grid(7, 5, 3, nsamples, runs, &small) != 0 || bench_grid(25, 25, 25, nsamples, runs, &big) != 0)
         return 1;
     printf("ratio 25x25x25 / 7x5x3 (target <= 2), one lookup: uniform %.2f (fastest runs %.2f), "
-           "moving sensor %.2f\n",
-           big.one / small.one, big.one_best / small.one_best, big.walk_one / small.walk_one);
+           "moving sensor %.2f, 16 moving sensors %.2f; A/B average: uniform %.2f, moving sensor %.2f, "
+           "16 moving sensors %.2f\n",
+           big.one / small.one, big.one_best / small.one_best, big.walk_one / small.walk_one,
+           big.multi_one / small.multi_one, big.avg / small.avg, big.walk_avg / small.walk_avg,
+           big.multi_avg / small.multi_avg);
     printf("budget 300 ns for the A/B average on 7x5x3: %s (%.1f ns uniform)\n",
            small.avg <= 300 ? "met" : "NOT met", small.avg);
     if (sink == 42.0)
