@@ -391,7 +391,9 @@ typedef struct {
     int64_t end;
 } run_log;
 
-typedef struct { const char *status; int reinit_seen; } fake_fastrak;
+/* status: the reply to 'S'; streaming: how many 'c' the device misses (it answers 'S' with
+ * records until then, as after a stall that swallowed the stop command). */
+typedef struct { const char *status; int reinit_seen; int streaming; } fake_fastrak;
 
 static void run(tcd_fastrak_startup *sm, fake_fastrak *f, run_log *lg)
 {
@@ -407,7 +409,15 @@ static void run(tcd_fastrak_startup *sm, fake_fastrak *f, run_log *lg)
             lg->log[lg->n++] = MK_FLUSH;
         memcpy(lg->log + lg->n, a.tx, a.tx_len);
         lg->n += a.tx_len;
-        if (a.tx_len == 1 && a.tx[0] == 'S' && f->status) {
+        if (a.tx_len == 1 && a.tx[0] == 'c' && f->streaming > 0)
+            f->streaming--; /* this 'c' is lost... */
+        else if (a.tx_len == 1 && a.tx[0] == 'c')
+            f->streaming = -1; /* ...this one stops the output */
+        if (a.tx_len == 1 && a.tx[0] == 'S' && f->streaming >= 0) {
+            static const char rec[] = "01 "; /* the start of a binary record */
+            rxn = sizeof rec - 1;
+            memcpy(rx, rec, rxn);
+        } else if (a.tx_len == 1 && a.tx[0] == 'S' && f->status) {
             rxn = strlen(f->status);
             memcpy(rx, f->status, rxn);
         }
@@ -437,7 +447,7 @@ START_TEST(test_startup_sequence)
     tcd_fastrak_timing_fast(&t);
     tcd_fastrak_startup sm;
     ck_assert_int_eq(tcd_fastrak_startup_init(&sm, &c, &t), TC_OK);
-    fake_fastrak f = {good_status, 0};
+    fake_fastrak f = {good_status, 0, -1};
     run_log lg;
     run(&sm, &f, &lg);
     ck_assert_int_eq(lg.result, TCD_STEP_DONE);
@@ -475,18 +485,35 @@ START_TEST(test_startup_failures)
     tcd_fastrak_startup sm;
     run_log lg;
 
-    fake_fastrak silent = {NULL, 0};
+    fake_fastrak silent = {NULL, 0, -1};
     tcd_fastrak_startup_init(&sm, &c, &t);
     run(&sm, &silent, &lg);
     ck_assert_int_eq(lg.result, TCD_STEP_FAILED);
     ck_assert_ptr_nonnull(strstr(lg.msg, "timed out"));
     ck_assert_int_eq(lg.log[lg.n - 1], 'S');
 
-    fake_fastrak wrong = {"1 junk\n", 0};
+    fake_fastrak wrong = {"1 junk\n", 0, -1};
     tcd_fastrak_startup_init(&sm, &c, &t);
     run(&sm, &wrong, &lg);
     ck_assert_int_eq(lg.result, TCD_STEP_FAILED);
     ck_assert_ptr_nonnull(strstr(lg.msg, "bad status"));
+
+    /* Records where the status reply belongs (the stop was lost): 'c' again at once, and
+     * the start-up goes on once the output stops; a device that never stops fails it. */
+    fake_fastrak deaf = {good_status, 0, 2};
+    tcd_fastrak_startup_init(&sm, &c, &t);
+    run(&sm, &deaf, &lg);
+    ck_assert_int_eq(lg.result, TCD_STEP_DONE);
+    static const char expect3[] = "c\003S" "c\003S" "c\003Sf" "O1,2,11,0\r" "U\003C";
+    ck_assert_uint_eq(lg.n, sizeof(expect3) - 1);
+    ck_assert_mem_eq(lg.log, expect3, sizeof(expect3) - 1);
+    ck_assert_int_eq(sm.restops, 2);
+    fake_fastrak stuck = {good_status, 0, 1000};
+    tcd_fastrak_startup_init(&sm, &c, &t);
+    run(&sm, &stuck, &lg);
+    ck_assert_int_eq(lg.result, TCD_STEP_FAILED);
+    ck_assert_ptr_nonnull(strstr(lg.msg, "status reply")); /* record bytes, no LF: timed out */
+    ck_assert_int_eq(sm.restops, 3);
 
     tcd_fastrak_cfg bad;
     cfg_make(&bad, 5);

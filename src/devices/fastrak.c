@@ -222,6 +222,8 @@ size_t tcd_fastrak_feed(tcd_fastrak_lexer *lx, const uint8_t *buf, size_t len, t
 
 /* ---- start-up ---- */
 
+#define F_MAX_RESTOPS 3
+
 enum { F_STOP = 0, F_REINIT, F_STATUS, F_STATUS_WAIT, F_BINARY, F_OUTPUT, F_UNITS, F_CONT, F_DONE, F_FAILED };
 
 void tcd_fastrak_timing_default(tcd_fastrak_timing *out_t)
@@ -309,6 +311,19 @@ int tcd_fastrak_startup_step(tcd_fastrak_startup *sm, int64_t now_ns, const uint
         return TCD_STEP_FAILED;
     }
     int complete = sm->state == F_STATUS_WAIT && collect_status(sm, rx, rxlen);
+    /* A record ('0' header) where the status reply ('2') belongs: output is still on — the
+     * 'c' was lost, e.g. sent while the device was frozen. Stop it again now instead of
+     * failing the start-up and waiting for a reopen; a few times, then the reply decides. */
+    if (sm->state == F_STATUS_WAIT && sm->reply_n > 0 && sm->reply[0] == '0' &&
+        sm->restops < F_MAX_RESTOPS) {
+        sm->restops++;
+        fput(out, "c");
+        snprintf(out->msg, sizeof(out->msg), "fastrak: output still on, stop output again (%d of %d)",
+                 sm->restops, F_MAX_RESTOPS);
+        fnext(sm, F_STATUS, now_ns + sm->t.stop_ns);
+        out->deadline_ns = sm->deadline;
+        return TCD_STEP_RUNNING;
+    }
     if (!complete && now_ns < sm->deadline) {
         out->deadline_ns = sm->deadline;
         return TCD_STEP_RUNNING;

@@ -91,6 +91,7 @@ typedef struct {
     int started;
     uint8_t reply[64];
     size_t reply_n;
+    int restops;      /* 'c' sent again because records came where the status reply belongs */
 } tcd_fastrak_startup;
 
 int tcd_fastrak_startup_init(tcd_fastrak_startup *sm, const tcd_fastrak_cfg *cfg,
