@@ -153,6 +153,9 @@ def main():
     ap.add_argument("--rss-slack-kib", type=int, default=64,
                     help="RSS after the warm-up may exceed its warm-up value by this much")
     ap.add_argument("--daemon", help="trackcald to run (default: BIN/trackcald)")
+    ap.add_argument("--udp-small", action="store_true",
+                    help="UDP subscribers without TCW_OPT_LARGE (Ethernet-sized datagrams: a 16-pose "
+                         "frame takes two), as a client on another host gets them")
     ap.add_argument("--timing", action="store_true",
                     help="run the daemon with TRACKCALD_TIMING and include its stage report")
     ap.add_argument("--json")
@@ -183,9 +186,10 @@ def main():
             subs.append(Sub("unix%02d" % i, s, "unix"))
         for i in range(a.udp):
             nonce = 0x5EED0000 + i
-            s, cookie = tb.udp_subscribe("127.0.0.1", udp_port, tb.OPT_STATUS, nonce, lease_ms=5000)
+            opts = tb.OPT_STATUS | (0 if a.udp_small else tb.OPT_LARGE)
+            s, cookie = tb.udp_subscribe("127.0.0.1", udp_port, opts, nonce, lease_ms=5000)
             s.setblocking(False)
-            subs.append(Sub("udp%02d" % i, s, "udp", cookie, nonce, tb.OPT_STATUS))
+            subs.append(Sub("udp%02d" % i, s, "udp", cookie, nonce, opts))
         for sub in subs:
             sel.register(sub.sock, selectors.EVENT_READ, sub)
 
@@ -269,7 +273,7 @@ def main():
     ok_rss = rss_growth <= a.rss_slack_kib
     result = dict(
         config=dict(seconds=a.seconds, sensors=a.sensors, rate=a.rate, level=a.level, unix=a.unix,
-                    udp=a.udp, scene=a.scene, device="sim:%s,sensors=%d,rate=%g" % (a.scene, a.sensors, a.rate)),
+                    udp=a.udp, udp_large=not a.udp_small, scene=a.scene, device="sim:%s,sensors=%d,rate=%g" % (a.scene, a.sensors, a.rate)),
         machine=tb.machine(), wall_s=round(wall, 2), daemon_exit=status,
         daemon_cpu_pct=round(cpu_total, 2), daemon_cpu_pct_intervals=intervals,
         rss_kib=[s["rss_kib"] for s in samples], sample_t=[s["t"] for s in samples],
@@ -300,8 +304,10 @@ def markdown(r, a):
     loads = r["load"]
     yn = lambda b: "met" if b else "NOT met"  # noqa: E731
     lines = [
-        "Load run: `%s`, level %d, %d Unix + %d UDP subscribers, %.0f s (measured wall %.1f s)."
-        % (c["device"], c["level"], c["unix"], c["udp"], c["seconds"], r["wall_s"]),
+        "Load run: `%s`, level %d, %d Unix + %d UDP subscribers (%s), %.0f s (measured wall %.1f s)."
+        % (c["device"], c["level"], c["unix"], c["udp"],
+           "large datagrams, one per frame" if c.get("udp_large", True) else "Ethernet-sized datagrams",
+           c["seconds"], r["wall_s"]),
         "Machine: %s. Load average (1 min) during the run: min %.2f, max %.2f (start %s, end %s)."
         % (r["machine"], min(x[0] for x in loads), max(x[0] for x in loads),
            "/".join("%.2f" % v for v in loads[0]), "/".join("%.2f" % v for v in loads[-1])),

@@ -15,7 +15,7 @@ HDR = struct.Struct(">IHBBI")           # length, type, major, minor, seq
 POSE_HEAD = struct.Struct(">IHBBI" "IHBBH")  # header + frame, sensor, level, region, flags
 T_HELLO, T_POSE, T_STATUS = 0x0001, 0x0101, 0x0102
 T_SUBSCRIBE, T_CHALLENGE, T_CONFIRM, T_SUBSCRIBED, T_UNSUB = 0x0201, 0x0202, 0x0203, 0x0204, 0x0205
-OPT_RAW, OPT_STATUS = 1, 2
+OPT_RAW, OPT_STATUS, OPT_LARGE = 1, 2, 4
 PF_FRAME_END, PF_RAW = 0x4000, 0x8000
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 

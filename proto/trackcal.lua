@@ -119,6 +119,7 @@ local f = {
     options = F.uint32("trackcal.sub.options", "Options", base.HEX),
     opt_raw = F.bool("trackcal.sub.options.raw", "Raw pose", 32, nil, 0x1),
     opt_status = F.bool("trackcal.sub.options.status", "Periodic STATUS", 32, nil, 0x2),
+    opt_large = F.bool("trackcal.sub.options.large", "Large datagrams (one per frame)", 32, nil, 0x4),
     nonce = F.uint64("trackcal.sub.nonce", "Nonce", base.HEX),
     cookie = F.uint64("trackcal.sub.cookie", "Cookie", base.HEX),
     padding = F.bytes("trackcal.sub.padding", "Padding"),
@@ -221,6 +222,7 @@ local function add_options(tree, r)
     local t = tree:add(f.options, r)
     t:add(f.opt_raw, r)
     t:add(f.opt_status, r)
+    t:add(f.opt_large, r)
 end
 
 -- Payload dissectors: (tree, tvb, payload offset, payload length, message item) -> summary text.

@@ -216,7 +216,7 @@ START_TEST(udp_handshake_and_poses)
     ck_assert(fake_udp_recv(&f, &m, 1000));
     ck_assert_uint_eq(m.type, TCW_SUBSCRIBE);
     ck_assert_uint_eq(m.u.subscribe.lease_ms, 3000);
-    ck_assert_uint_eq(m.u.subscribe.options, TCW_OPT_RAW);
+    ck_assert_uint_eq(m.u.subscribe.options, TCW_OPT_RAW | TCW_OPT_LARGE); /* LARGE: loopback */
     uint64_t nonce = m.u.subscribe.nonce;
     /* a CHALLENGE with a foreign nonce is ignored (off-path spoof) */
     send_challenge(&f, nonce ^ 1, 99);

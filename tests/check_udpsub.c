@@ -193,7 +193,7 @@ START_TEST(handshake_adds_subscriber)
     ck_assert_ptr_null(tcd_udpsub_find(us, NET_A));
 
     int64_t now = T0 + 4 * SEC;
-    len = enc_confirm(buf, sizeof buf, 7000, 0xffu, nonce, cookie, 6);
+    len = enc_confirm(buf, sizeof buf, 7000, 0xfbu, nonce, cookie, 6); /* all but TCW_OPT_LARGE */
     feed(us, buf, len, NET_A, now, &a);
     ck_assert_int_eq(a.reply_subscribed, 1);
     ck_assert_int_eq(decode_reply(&a, m, 4), 2);
@@ -230,6 +230,33 @@ START_TEST(handshake_adds_subscriber)
     tcd_udpsub_peer other = NET_A;
     other.port++;
     ck_assert_ptr_null(tcd_udpsub_find(us, other));
+    tcd_udpsub_destroy(us);
+}
+END_TEST
+
+/* TCW_OPT_LARGE: granted, echoed, and the subscriber may get datagrams up to 64 KiB. */
+START_TEST(large_datagrams_on_request)
+{
+    init_status();
+    tcd_udpsub *us = mk(4, 30000, 0, T0);
+    const int64_t now = T0 + SEC;
+    uint64_t cookie = get_cookie(us, LO, 42, now);
+    uint8_t buf[256];
+    size_t len = enc_confirm(buf, sizeof buf, 5000, TCW_OPT_LARGE | TCW_OPT_RAW, 42, cookie, 2);
+    tcd_udpsub_actions a;
+    feed(us, buf, len, LO, now, &a);
+    tcw_msg m[4];
+    ck_assert_int_ge(decode_reply(&a, m, 4), 1);
+    ck_assert_uint_eq(m[0].type, TCW_SUBSCRIBED);
+    ck_assert_uint_eq(m[0].u.subscribed.options, TCW_OPT_LARGE | TCW_OPT_RAW);
+    tcd_udpsub_sub *s = tcd_udpsub_find(us, LO);
+    ck_assert_ptr_nonnull(s);
+    ck_assert_uint_eq(s->max_dgram, TCW_MAX_LARGE_DGRAM);
+    /* A renewal without the bit takes it back. */
+    len = enc_confirm(buf, sizeof buf, 5000, TCW_OPT_RAW, 42, cookie, 3);
+    feed(us, buf, len, LO, now + MS, &a);
+    ck_assert_uint_eq(s->options, TCW_OPT_RAW);
+    ck_assert_uint_eq(s->max_dgram, TCW_MAX_DGRAM);
     tcd_udpsub_destroy(us);
 }
 END_TEST
@@ -1087,6 +1114,7 @@ static Suite *udpsub_suite(void)
     tcase_add_checked_fixture(tc, init_status, NULL);
     tcase_add_test(tc, handshake_adds_subscriber);
     tcase_add_test(tc, lease_is_clamped);
+    tcase_add_test(tc, large_datagrams_on_request);
     tcase_add_test(tc, renewal_extends_lease);
     tcase_add_test(tc, forged_cookie_gets_fresh_challenge);
     tcase_add_test(tc, cookie_slots);

@@ -59,8 +59,9 @@ typedef struct {
 /* Connect to the daemon's Unix socket. */
 int tcc_open_unix(const char *path, tcc **out_cl);
 /* Subscribe over UDP to host:port (name or address). lease_ms 0 = TCC_DEFAULT_LEASE_MS;
- * options TCW_OPT_*. Returns at once after sending SUBSCRIBE; the handshake completes
- * inside tcc_next()/tcc_poll(). */
+ * options TCW_OPT_* (TCW_OPT_LARGE is added for a loopback address: a frame then comes in one
+ * datagram). Returns at once after sending SUBSCRIBE; the handshake completes inside
+ * tcc_next()/tcc_poll(). */
 int tcc_open_udp(const char *host, uint16_t port, uint32_t lease_ms, uint32_t options,
                  tcc **out_cl);
 /* Join the daemon's IPv4 multicast group (PROTOCOL.md 4.3) on the interface with address

@@ -27,7 +27,8 @@ extern "C" {
 
 #define TCW_HEADER_LEN 12
 #define TCW_MAX_MSG_LEN 4096  /* larger length fields are TCW_ERR_BADLEN */
-#define TCW_MAX_DGRAM 1472    /* a sender never puts more than this in one UDP datagram */
+#define TCW_MAX_DGRAM 1472    /* a sender never puts more than this in one UDP datagram... */
+#define TCW_MAX_LARGE_DGRAM 65507 /* ...unless the subscriber was granted TCW_OPT_LARGE */
 #define TCW_DEFAULT_PORT 3884       /* UDP subscriptions (VRPN is 3883) */
 #define TCW_DEFAULT_MCAST_PORT 3885 /* multicast group, PROTOCOL.md 4.3 */
 
@@ -154,7 +155,9 @@ typedef struct {
 /* SUBSCRIBE / SUBSCRIBED option bits. */
 enum {
     TCW_OPT_RAW = 1u << 0,    /* include the raw pose in every POSE */
-    TCW_OPT_STATUS = 1u << 1  /* send STATUS every second (always on change) */
+    TCW_OPT_STATUS = 1u << 1, /* send STATUS every second (always on change) */
+    TCW_OPT_LARGE = 1u << 2   /* UDP: datagrams up to TCW_MAX_LARGE_DGRAM, one per device
+                               * frame (loopback, jumbo-frame networks); stream: ignored */
 };
 
 typedef struct {

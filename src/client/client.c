@@ -201,6 +201,10 @@ int tcc_open_udp(const char *host, uint16_t port, uint32_t lease_ms, uint32_t op
         errno = e;
         return TCC_ERR_SYS;
     }
+    /* On loopback nothing fragments: ask for one datagram per device frame (cl->dg takes 64 KiB). */
+    if (ai->ai_family == AF_INET &&
+        (ntohl(((const struct sockaddr_in *)ai->ai_addr)->sin_addr.s_addr) >> 24) == 127)
+        options |= TCW_OPT_LARGE;
     freeaddrinfo(res);
     cl->lease_req = lease_ms ? lease_ms : TCC_DEFAULT_LEASE_MS;
     cl->options = options;
@@ -531,9 +535,11 @@ int tcc_set_options(tcc *cl, uint32_t options)
 {
     if (!cl)
         return TCC_ERR_ARG;
+    if (cl->udp) { /* UDP: sent with the next CONFIRM (keeping a loopback LARGE); multicast: the daemon decides */
+        cl->options = options | (cl->options & TCW_OPT_LARGE);
+        return 0;
+    }
     cl->options = options;
-    if (cl->udp)
-        return 0; /* UDP: sent with the next CONFIRM; multicast: the daemon decides */
     tcw_msg m;
     tcw_msg_init(&m, TCW_SUBSCRIBE, 0);
     m.u.subscribe.options = options;

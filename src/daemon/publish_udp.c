@@ -3,6 +3,7 @@
  * The protocol rules (cookies, leases, cap, rate limit, no amplification, who may send
  * control) are the pure udpsub.c; this file receives datagrams, hands them to it, sends the
  * reply it computed, logs its events and runs the control commands it passes on. */
+#define _GNU_SOURCE /* sendmmsg */
 #include "daemon/control.h"
 #include "daemon/log.h"
 #include "daemon/publish.h"
@@ -18,6 +19,19 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+/* One queued datagram of a frame: its bytes (a whole frame fits: TCW_OPT_LARGE), its
+ * subscriber (for the loss count) and the sendmmsg pieces that point at it. */
+typedef struct {
+    uint8_t buf[sizeof(((tcd_batch *)0)->buf[0])];
+    size_t len;
+    int count; /* POSE messages in it */
+    tcd_udpsub_sub *sub;
+    struct sockaddr_in to;
+    struct iovec iov;
+} udp_dgram;
+
+#define UDP_QUEUE 64 /* datagrams per sendmmsg call */
+
 struct tcd_udppub {
     tcd_daemon *d;
     int fd;
@@ -25,6 +39,9 @@ struct tcd_udppub {
     struct sockaddr_in mgroup;
     uint32_t mseq;
     tcd_udpsub *subs;
+    udp_dgram q[UDP_QUEUE];    /* the frame's datagrams, sent together */
+    struct mmsghdr mm[UDP_QUEUE];
+    int nq;
 };
 
 static struct sockaddr_in sockaddr_of(tcd_udpsub_peer p)
@@ -193,7 +210,7 @@ void tcd_udppub_readable(tcd_udppub *pub, int64_t now_ns)
     }
 }
 
-/* Send one frame to one peer in as few datagrams as fit. */
+/* Send one frame to one peer in as few datagrams of at most max_len as fit (multicast). */
 static uint64_t send_frame(int fd, const struct sockaddr_in *to, const tcd_batch *b, int v, uint32_t *seq)
 {
     uint8_t dgram[TCW_MAX_DGRAM];
@@ -211,14 +228,59 @@ static uint64_t send_frame(int fd, const struct sockaddr_in *to, const tcd_batch
     return lost;
 }
 
+/* Send the queued datagrams with as few sendmmsg calls as the kernel allows; a datagram the
+ * kernel refuses (buffer full, ICMP error pending) is skipped and counted as lost. */
+static void flush_queue(tcd_udppub *pub)
+{
+    int i = 0;
+    while (i < pub->nq) {
+        int r = sendmmsg(pub->fd, pub->mm + i, (unsigned)(pub->nq - i), MSG_DONTWAIT);
+        if (r <= 0) { /* the first one failed: drop it and go on with the rest */
+            pub->q[i].sub->lost += (uint64_t)pub->q[i].count;
+            i++;
+        } else {
+            i += r;
+        }
+    }
+    pub->nq = 0;
+}
+
 void tcd_udppub_frame(tcd_udppub *pub, const tcd_batch *b, int64_t now_ns)
 {
     tcd_udppub_expire(pub, now_ns);
-    for (int i = 0; i < tcd_udpsub_count(pub->subs); i++) {
-        tcd_udpsub_sub *s = tcd_udpsub_at(pub->subs, i);
-        struct sockaddr_in to = sockaddr_of(s->peer);
-        s->lost += send_frame(pub->fd, &to, b, (s->options & TCW_OPT_RAW) ? TCD_BATCH_RAW : TCD_BATCH_PLAIN, &s->seq);
+    /* Each subscriber gets the frame in as few datagrams as its limit allows (one with
+     * TCW_OPT_LARGE), numbered with its own counter; all of them leave in one sendmmsg. */
+    for (int s = 0; s < tcd_udpsub_count(pub->subs); s++) {
+        tcd_udpsub_sub *sub = tcd_udpsub_at(pub->subs, s);
+        const int v = (sub->options & TCW_OPT_RAW) ? TCD_BATCH_RAW : TCD_BATCH_PLAIN;
+        const size_t cap = sub->max_dgram < sizeof pub->q[0].buf ? sub->max_dgram : sizeof pub->q[0].buf;
+        int i = 0;
+        while (i < b->n) {
+            int k = 0;
+            while (i + k < b->n && tcd_batch_bytes(b, v, i, k + 1) <= cap)
+                k++;
+            if (k == 0) /* cannot happen: one POSE is far below TCW_MAX_DGRAM */
+                break;
+            if (pub->nq == UDP_QUEUE)
+                flush_queue(pub);
+            udp_dgram *d = &pub->q[pub->nq];
+            d->len = tcd_batch_copy(b, v, i, k, d->buf, cap, &sub->seq);
+            d->sub = sub;
+            d->count = k;
+            d->to = sockaddr_of(sub->peer);
+            d->iov.iov_base = d->buf;
+            d->iov.iov_len = d->len;
+            struct mmsghdr *mh = &pub->mm[pub->nq];
+            memset(mh, 0, sizeof *mh);
+            mh->msg_hdr.msg_name = &d->to;
+            mh->msg_hdr.msg_namelen = sizeof d->to;
+            mh->msg_hdr.msg_iov = &d->iov;
+            mh->msg_hdr.msg_iovlen = 1;
+            pub->nq++;
+            i += k;
+        }
     }
+    flush_queue(pub);
     if (pub->mfd >= 0)
         send_frame(pub->mfd, &pub->mgroup, b, pub->d->cfg.publish_raw ? TCD_BATCH_RAW : TCD_BATCH_PLAIN,
                    &pub->mseq);

@@ -223,8 +223,8 @@ static void on_confirm(tcd_udpsub *us, tcd_udpsub_peer from, const tcw_msg *m, s
     s->lease_ms = grant_lease(us, c->lease_ms);
     s->nonce = c->nonce;
     s->cookie = c->cookie;
-    s->options = c->options & (TCW_OPT_RAW | TCW_OPT_STATUS);
-    s->max_dgram = TCW_MAX_DGRAM;
+    s->options = c->options & (TCW_OPT_RAW | TCW_OPT_STATUS | TCW_OPT_LARGE);
+    s->max_dgram = (s->options & TCW_OPT_LARGE) ? TCW_MAX_LARGE_DGRAM : TCW_MAX_DGRAM;
     s->expires_ns = now_ns + (int64_t)s->lease_ms * 1000000;
     tcw_msg r[2];
     tcw_msg_init(&r[0], TCW_SUBSCRIBED, 0);

@@ -97,7 +97,8 @@ static void check_table(tcd_udpsub *us, const tcd_udpsub_limits *lim, const shad
                    s->lease_ms <= (lim->max_lease_ms > TCD_UDPSUB_LEASE_MIN_MS ? lim->max_lease_ms
                                                                               : TCD_UDPSUB_LEASE_MIN_MS));
         FUZZ_CHECK(s->expires_ns <= now + (int64_t)s->lease_ms * 1000000);
-        FUZZ_CHECK((s->options & ~(uint32_t)(TCW_OPT_RAW | TCW_OPT_STATUS)) == 0);
+        FUZZ_CHECK((s->options & ~(uint32_t)(TCW_OPT_RAW | TCW_OPT_STATUS | TCW_OPT_LARGE)) == 0);
+        FUZZ_CHECK(s->max_dgram == ((s->options & TCW_OPT_LARGE) ? TCW_MAX_LARGE_DGRAM : TCW_MAX_DGRAM));
         if (s->expires_ns < dl)
             dl = s->expires_ns;
     }

@@ -508,7 +508,8 @@ def test_udp_handshake_gaps_renewal_and_bad_version_with_a_fake_daemon():
         cl = trackcal.subscribe_udp("127.0.0.1", fd.port, lease_ms=1500, raw=True, timeout=None)
         sub, size = fd.recv()
         assert isinstance(sub, P.Subscribe) and size == 44
-        assert sub.lease_ms == 1500 and sub.options == P.Option.RAW | P.Option.STATUS
+        # LARGE: the daemon is on loopback, so one datagram per frame is asked for
+        assert sub.lease_ms == 1500 and sub.options == P.Option.RAW | P.Option.STATUS | P.Option.LARGE
         # A CHALLENGE for someone else's nonce is ignored; ours is answered with a CONFIRM.
         fd.send(P.Challenge(nonce=sub.nonce ^ 1, cookie=111))
         fd.send(P.Challenge(nonce=sub.nonce, cookie=222))

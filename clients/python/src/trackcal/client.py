@@ -374,6 +374,8 @@ class UdpClient(Client):
         self.local_address = sock.getsockname()  # ours: the subscription's key at the daemon
         self.lease_ms = lease_ms
         self.options = (P.Option.RAW if raw else 0) | (P.Option.STATUS if status else 0)
+        if family == socket.AF_INET and addr[0].startswith("127."):
+            self.options |= P.Option.LARGE  # nothing fragments on loopback: one datagram per frame
         self.nonce = secrets.randbits(64)
         self.cookie: Optional[int] = None
         self.state = UdpState.SUBSCRIBING

@@ -31,6 +31,7 @@ VERSION_MINOR = 0
 HEADER_LEN = 12
 MAX_MSG_LEN = 4096
 MAX_DGRAM = 1472
+MAX_LARGE_DGRAM = 65507  # with Option.LARGE
 DEFAULT_PORT = 3884
 DEFAULT_MCAST_PORT = 3885
 QUAT_TOL = 1e-3
@@ -69,6 +70,7 @@ class Option(enum.IntFlag):
     """SUBSCRIBE / SUBSCRIBED option bits."""
     RAW = 0x1
     STATUS = 0x2
+    LARGE = 0x4   # UDP: datagrams up to MAX_LARGE_DGRAM, one per device frame
 
 
 class Cap(enum.IntFlag):
