@@ -755,10 +755,35 @@ static int validate_lines(const tcd_config *cfg, const int *seen_line, const cha
     return 0;
 }
 
+_Static_assert(NKEYS <= TCD_CONFIG_MAX_KEYS, "tcd_config_lines too small");
+
 int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config *cfg, char *err,
                      size_t errlen)
 {
-    int seen_line[NKEYS] = {0};
+    tcd_config_lines lines;
+    if (tcd_config_parse_values(text, len, name, cfg, &lines, err, errlen) < 0)
+        return -1;
+    return tcd_config_check_rules(cfg, &lines, name, NULL, err, errlen);
+}
+
+int tcd_config_check_rules(const tcd_config *cfg, const tcd_config_lines *lines, const char *name,
+                           const char *where, char *err, size_t errlen)
+{
+    if (validate_lines(cfg, lines->line, name, err, errlen) < 0)
+        return -1;
+    char why[256];
+    if (tcd_config_validate(cfg, why, sizeof why) < 0) { /* a rule set only by defaults or overrides */
+        snprintf(err, errlen, "%s: %s", where ? where : name, why);
+        return -1;
+    }
+    return 0;
+}
+
+int tcd_config_parse_values(const char *text, size_t len, const char *name, tcd_config *cfg,
+                            tcd_config_lines *out_lines, char *err, size_t errlen)
+{
+    memset(out_lines, 0, sizeof *out_lines);
+    int *seen_line = out_lines->line;
     const char *section = NULL;
     size_t pos = 0;
     int lineno = 0;
@@ -872,13 +897,6 @@ int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config 
             snprintf(err, errlen, "%s:%d: %s: %s", name, lineno, key, why);
             return -1;
         }
-    }
-    if (validate_lines(cfg, seen_line, name, err, errlen) < 0)
-        return -1;
-    char why[256];
-    if (tcd_config_validate(cfg, why, sizeof why) < 0) { /* a rule set only by defaults */
-        snprintf(err, errlen, "%s: %s", name, why);
-        return -1;
     }
     return 0;
 }

@@ -111,6 +111,20 @@ void tcd_config_defaults(tcd_config *out_cfg);
 int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config *cfg,
                      char *err, size_t errlen);
 
+/* The same in two steps, so command-line overrides can come between the file's values and
+ * the rules between keys (a file's vrpn = 3884 is fine with --udp none): parse the values,
+ * noting the line of each key, then check the rules, naming the file's line where a key
+ * involved came from it. */
+#define TCD_CONFIG_MAX_KEYS 64
+typedef struct {
+    int line[TCD_CONFIG_MAX_KEYS]; /* per known key: its line in the file, 0 = not set there */
+} tcd_config_lines;
+int tcd_config_parse_values(const char *text, size_t len, const char *name, tcd_config *cfg,
+                            tcd_config_lines *out_lines, char *err, size_t errlen);
+/* where names the origin of a clash no file line explains (e.g. "F + command line"); NULL = name. */
+int tcd_config_check_rules(const tcd_config *cfg, const tcd_config_lines *lines, const char *name,
+                           const char *where, char *err, size_t errlen);
+
 /* Parse "flock:PATH[,opt...]", "fastrak:PATH[,opt...]" or "sim:SCENE[,opt...]".
  * Returns 0 or -1 with a one-line reason in err. */
 int tcd_device_spec_parse(const char *spec, tcd_device_spec *out_dev, char *err, size_t errlen);

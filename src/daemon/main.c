@@ -38,8 +38,11 @@ static void usage(FILE *f)
 }
 
 /* Read a file; a missing default config is not an error (built-in defaults apply). */
-static int load_config_file(const char *path, int explicit_path, tcd_config *cfg, char *err, size_t errlen)
+/* Values only: the rules between keys are checked once the command line has had its say. */
+static int load_config_file(const char *path, int explicit_path, tcd_config *cfg, tcd_config_lines *out_lines,
+                            char *err, size_t errlen)
 {
+    memset(out_lines, 0, sizeof *out_lines);
     FILE *f = fopen(path, "rb");
     if (!f) {
         if (!explicit_path && errno == ENOENT)
@@ -62,7 +65,7 @@ static int load_config_file(const char *path, int explicit_path, tcd_config *cfg
         snprintf(err, errlen, "%s: larger than 1 MiB", path);
         return -1;
     }
-    int rc = tcd_config_parse(text, len, path, cfg, err, errlen);
+    int rc = tcd_config_parse_values(text, len, path, cfg, out_lines, err, errlen);
     free(text);
     return rc;
 }
@@ -169,10 +172,6 @@ static int apply_overrides(const struct override *o, tcd_config *cfg, char *err,
         }
         cfg->log_level = l;
     }
-    if (tcd_config_validate(cfg, why, sizeof why) < 0) {
-        snprintf(err, errlen, "%s", why);
-        return -1;
-    }
     return 0;
 }
 
@@ -248,8 +247,10 @@ int main(int argc, char **argv)
     memset(&d, 0, sizeof d);
     tcd_config_defaults(&d.cfg);
     char err[1024];
-    if (load_config_file(config_path, explicit_config, &d.cfg, err, sizeof err) < 0 ||
-        apply_overrides(&o, &d.cfg, err, sizeof err) < 0) {
+    tcd_config_lines lines;
+    if (load_config_file(config_path, explicit_config, &d.cfg, &lines, err, sizeof err) < 0 ||
+        apply_overrides(&o, &d.cfg, err, sizeof err) < 0 ||
+        tcd_config_check_rules(&d.cfg, &lines, config_path, "command line", err, sizeof err) < 0) {
         fprintf(stderr, "trackcald: %s\n", err);
         return 1;
     }

@@ -42,6 +42,17 @@ check_bad $'[unix]\nsocket = none\n[udp]\nlisten = none' "bad.conf:4: listen: ex
 check_bad $'vrpn = 3883\nigtl = 3883' "bad.conf:2: igtl: expected a port other than vrpn's"
 check_bad $'[vrpn]\nvrpn = 3884' "bad.conf:2: vrpn: expected a UDP port other than udp listen's"
 check_bad "socket = /tmp/$(printf 'x%.0s' $(seq 120))" "bad.conf:1: socket: expected a path shorter than 108"
+# Rules between keys are checked after the command line: an override can resolve a clash the
+# file has (vrpn on udp listen's port, then --udp elsewhere) or make one (still file:line).
+printf '[vrpn]\nvrpn = 3884\n' >"$WORK/clash.conf"
+"$BIN/trackcald" --check-config --config "$WORK/clash.conf" --udp none >"$WORK/out" 2>"$WORK/err" \
+    || fail "--udp none did not resolve the file's port clash: $(cat "$WORK/err")"
+"$BIN/trackcald" --check-config --config "$WORK/clash.conf" --udp 127.0.0.1:4100 >"$WORK/out" 2>"$WORK/err" \
+    || fail "--udp 127.0.0.1:4100 did not resolve the file's port clash: $(cat "$WORK/err")"
+check_fails "clash made by --udp" "good.conf:5: listen: expected a UDP port other than vrpn's" \
+    --config "$WORK/good.conf" --vrpn 4000
+check_fails "clash between two overrides" "^trackcald: command line: vrpn and igtl both on port 4200" \
+    --config "$WORK/good.conf" --vrpn 4200 --igtl 4200
 
 # A sim: device's scene is loaded as at start: an unknown one fails, naming it.
 check_fails "unknown sim scene" "sim:nosuch: .*nosuch" --config "$WORK/good.conf" --device sim:nosuch
