@@ -6,6 +6,7 @@
  * master. The emulator keeps its own fd on the slave open so a host closing and
  * reopening the port never hangs up the master. */
 #define _GNU_SOURCE
+#include "io/cliopt.h"
 #include "sim/serve.h"
 
 #include "core/tcmath.h"
@@ -212,7 +213,9 @@ static int parse_options(server *sv, int argc, char **argv)
     opterr = 0;
     int c;
     long v;
-    while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
+    for (int li = -1; (c = getopt_long(argc, argv, "h", longopts, &li)) != -1; li = -1) {
+        if (tc_cli_empty_value("tcal-sim serve", c, longopts, li))
+            return -1;
         switch (c) {
         case OPT_PROTOCOL:
             if (strcmp(optarg, "flock") == 0 || strcmp(optarg, "minibird") == 0)

@@ -2,6 +2,7 @@
  * grid points with the sensor held still (journal + fsync per point, resumable), q_correct by
  * the two-rotation procedure, test points for tcal-eval, and the repeated-grid comparison of
  * Table 1. The raw (uncorrected) stream of one sensor is read through the client library. */
+#include "io/cliopt.h"
 #include "core/average.h"
 #include "core/gridcmp.h"
 #include "core/rigid.h"
@@ -1352,7 +1353,9 @@ int main(int argc, char **argv)
         fprintf(stderr, "%s %s: %s: expected %s, got '%s'\n", g_cmd, mode, opt, what, optarg); \
         return EXIT_USAGE;                                                               \
     } while (0)
-    while ((c = getopt_long(argc, argv, "ho:", lo, NULL)) != -1) {
+    for (int li = -1; (c = getopt_long(argc, argv, "ho:", lo, &li)) != -1; li = -1) {
+        if (tc_cli_empty_value("tcal-acquire", c, lo, li))
+            return EXIT_USAGE;
         switch (c) {
         case O_UNIX: s.unix_path = optarg; break;
         case O_UDP: s.udp = optarg; break;

@@ -1,4 +1,5 @@
 /* tcal-apply — correct recorded samples with a calibration (CSV in, CSV out). */
+#include "io/cliopt.h"
 #include "io/atomic.h"
 #include "io/calfile.h"
 #include "io/csv.h"
@@ -62,7 +63,9 @@ int main(int argc, char **argv)
     long level = 3, max_steps = 0;
     int solver = -1, c;
     const char *in_path = "-", *out_path = NULL;
-    while ((c = getopt_long(argc, argv, "i:o:h", longopts, NULL)) != -1) {
+    for (int li = -1; (c = getopt_long(argc, argv, "i:o:h", longopts, &li)) != -1; li = -1) {
+        if (tc_cli_empty_value("tcal-apply", c, longopts, li))
+            return EXIT_USAGE;
         switch (c) {
         case 'l':
             if (tc_parse_int(optarg, 0, 3, &level)) {

@@ -1,4 +1,5 @@
 /* tcal-build — turn grid measurements into a calibration blob; describe a blob. */
+#include "io/cliopt.h"
 #include "core/tcmath.h"
 #include "io/calfile.h"
 #include "io/csv.h"
@@ -190,7 +191,9 @@ int main(int argc, char **argv)
     int quiet = 0, c;
     long lv;
     double dv;
-    while ((c = getopt_long(argc, argv, "o:qh", longopts, NULL)) != -1) {
+    for (int li = -1; (c = getopt_long(argc, argv, "o:qh", longopts, &li)) != -1; li = -1) {
+        if (tc_cli_empty_value("tcal-build", c, longopts, li))
+            return EXIT_USAGE;
         switch (c) {
         case 'o': output = optarg; break;
         case 'r': if (parse_enum(tc_names_rigid, "rigid", optarg, &opt.rigid_method)) return EXIT_USAGE; break;

@@ -1,4 +1,5 @@
 /* tcal-eval — the paper's Tables 2-5: error after each calibration level on test points. */
+#include "io/cliopt.h"
 #include "core/inverse.h"
 #include "core/stats.h"
 #include "core/tcmath.h"
@@ -164,7 +165,9 @@ int main(int argc, char **argv)
     int json = 0, solver = -1, c, compare = 0, dump_model = 0, grid_only = 0;
     const char *report_dir = NULL;
     long max_steps = 0;
-    while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
+    for (int li = -1; (c = getopt_long(argc, argv, "h", longopts, &li)) != -1; li = -1) {
+        if (tc_cli_empty_value("tcal-eval", c, longopts, li))
+            return EXIT_USAGE;
         switch (c) {
         case 'j': json = 1; break;
         case 's':

@@ -1,5 +1,6 @@
 /* tcal-listen — print the poses and status a trackcald publishes (like vrpn_print_devices),
  * or write them as CSV for the offline tools. Also sends the control commands. */
+#include "io/cliopt.h"
 #include "trackcal/client.h"
 #include "trackcal/proto.h"
 
@@ -236,7 +237,9 @@ int main(int argc, char **argv)
     };
     int c;
     char *end;
-    while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
+    for (int li = -1; (c = getopt_long(argc, argv, "h", longopts, &li)) != -1; li = -1) {
+        if (tc_cli_empty_value("tcal-listen", c, longopts, li))
+            return EXIT_USAGE;
         switch (c) {
         case O_UNIX: unix_path = optarg; break;
         case O_UDP: udp = optarg; break;

@@ -7,6 +7,7 @@
  *   tcal-sim serve ...      (pty emulator, src/sim/serve.c)
  *
  * Exit codes: 0 ok, 1 runtime error, 2 usage error. */
+#include "io/cliopt.h"
 #include "core/tcmath.h"
 #include "io/atomic.h"
 #include "physics/rng.h"
@@ -201,7 +202,9 @@ static int parse_args(int argc, char **argv, int is_grid, sim_args *a)
     optind = 1;
     opterr = 0;
     int c;
-    while ((c = getopt_long(argc, argv, ":o:h", is_grid ? grid_opts : test_opts, NULL)) != -1) {
+    for (int li = -1; (c = getopt_long(argc, argv, ":o:h", is_grid ? grid_opts : test_opts, &li)) != -1; li = -1) {
+        if (tc_cli_empty_value(is_grid ? "tcal-sim grid" : "tcal-sim test", c, is_grid ? grid_opts : test_opts, li))
+            return EXIT_USAGE;
         switch (c) {
         case OPT_GRID:
             if (parse_dims(optarg, a->dim) != 0)

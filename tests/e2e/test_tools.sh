@@ -233,6 +233,29 @@ done
 [ -e "$T/x.tcal" ] && fail "usage error still wrote a blob"
 "$BIN/tcal-eval" --max-steps 0 "$T/cal.tcal" "$T/test.csv" >/dev/null 2>&1; rc=$?
 [ $rc -eq 2 ] || fail "tcal-eval --max-steps 0 exit $rc"
+# An empty value (an unset variable in a script) is a usage error naming the option, in every
+# tool, for both spellings; nothing is written.
+while IFS='|' read -r t sub opt rest; do
+    for form in sep eq; do
+        if [ $form = sep ]; then set -- "$opt" ""; else set -- "$opt="; fi
+        [ "${opt#--}" = "$opt" ] && [ $form = eq ] && continue # -o= is not a spelling
+        # shellcheck disable=SC2086
+        (cd "$T" && timeout 10 "$BIN/$t" $sub "$@" $rest) >/dev/null 2>"$T/err"; rc=$?
+        [ $rc -eq 2 ] && grep -q -- "${opt}: empty value" "$T/err" \
+            || fail "$t $sub $opt '' ($form): exit $rc, $(cat "$T/err")"
+    done
+done <<EOF2
+tcal-build||--output|grid.csv
+tcal-build||--tets|grid.csv -o x.tcal
+tcal-eval||--report|cal.tcal test.csv
+tcal-apply||-o|cal.tcal -i samples.csv
+tcal-listen||--unix|
+tcal-listen||--udp|
+tcal-sim|grid|--output|clean
+tcal-sim|serve|--link|clean
+tcal-acquire|grid|--unix|
+EOF2
+[ -e "$T/x.tcal" ] && fail "an empty value still wrote a blob"
 ok usage
 
 if [ $fails -ne 0 ]; then

@@ -1,0 +1,23 @@
+/* cliopt — one rule for every tool's command line: an option that takes a value refuses an
+ * empty one as a usage error ("--output ''" is an unset variable in a script, not a file
+ * name; "none" is how to switch something off), the way trackcald does. */
+#ifndef TC_CLIOPT_H
+#define TC_CLIOPT_H
+
+#include <getopt.h>
+#include <stdio.h>
+
+/* After getopt_long returned c with longindex li (-1 when a short option matched): 1 and a
+ * message "PROG: --name: empty value" if the option's value is empty, else 0. */
+static inline int tc_cli_empty_value(const char *prog, int c, const struct option *lo, int li)
+{
+    if (!optarg || optarg[0] != '\0')
+        return 0;
+    if (li >= 0)
+        fprintf(stderr, "%s: --%s: empty value\n", prog, lo[li].name);
+    else
+        fprintf(stderr, "%s: -%c: empty value\n", prog, c);
+    return 1;
+}
+
+#endif
