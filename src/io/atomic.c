@@ -10,15 +10,8 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
-/* Not a regular file (a device such as /dev/null or /dev/stdout, a FIFO): write through it.
- * Renaming over it would replace the device node itself (as root, /dev/null). */
-static int write_through(const char *path, const void *buf, size_t len, char *err, size_t errlen)
+static int write_all(int fd, const char *path, const void *buf, size_t len, char *err, size_t errlen)
 {
-    int fd = open(path, O_WRONLY);
-    if (fd < 0) {
-        snprintf(err, errlen, "%s: %s", path, strerror(errno));
-        return -1;
-    }
     const char *p = buf;
     while (len > 0) {
         ssize_t n = write(fd, p, len);
@@ -26,86 +19,119 @@ static int write_through(const char *path, const void *buf, size_t len, char *er
             continue;
         if (n <= 0) {
             snprintf(err, errlen, "%s: write failed: %s", path, strerror(errno));
-            close(fd);
             return -1;
         }
         p += n;
         len -= (size_t)n;
     }
-    if (close(fd) != 0) {
-        snprintf(err, errlen, "%s: close failed: %s", path, strerror(errno));
-        return -1;
-    }
     return 0;
 }
 
-int tc_atomic_write(const char *path, const void *buf, size_t len, char *err, size_t errlen)
+int tc_atomic_open(tc_atomic_file *f, const char *path, char *err, size_t errlen)
 {
+    memset(f, 0, sizeof *f);
+    f->fd = -1;
     struct stat st;
     if (stat(path, &st) == 0 && !S_ISREG(st.st_mode)) {
         if (S_ISDIR(st.st_mode)) {
             snprintf(err, errlen, "%s: is a directory", path);
             return -1;
         }
-        return write_through(path, buf, len, err, errlen);
+        /* A device such as /dev/null or /dev/stdout, a FIFO: write through it. Renaming
+         * over it would replace the device node itself (as root, /dev/null). */
+        f->fd = open(path, O_WRONLY);
+        if (f->fd < 0) {
+            snprintf(err, errlen, "%s: %s", path, strerror(errno));
+            return -1;
+        }
+        f->through = 1;
+        f->path = strdup(path); /* for messages; NULL only without memory */
+        return 0;
     }
     size_t plen = strlen(path);
-    char *tmp = malloc(plen + 16);
-    char *dcopy = strdup(path);
-    if (!tmp || !dcopy) {
-        free(tmp);
-        free(dcopy);
+    f->tmp = malloc(plen + 16);
+    f->path = strdup(path);
+    if (!f->tmp || !f->path) {
         snprintf(err, errlen, "%s: out of memory", path);
+        tc_atomic_abort(f);
         return -1;
     }
-    snprintf(tmp, plen + 16, "%s.tmpXXXXXX", path);
-    int fd = mkstemp(tmp);
-    if (fd < 0) {
+    snprintf(f->tmp, plen + 16, "%s.tmpXXXXXX", path);
+    f->fd = mkstemp(f->tmp);
+    if (f->fd < 0) {
         snprintf(err, errlen, "%s: cannot create temporary file: %s", path, strerror(errno));
-        goto fail_nofd;
+        free(f->tmp); /* nothing to unlink */
+        f->tmp = NULL;
+        tc_atomic_abort(f);
+        return -1;
     }
-    const char *p = buf;
-    size_t left = len;
-    while (left > 0) {
-        ssize_t n = write(fd, p, left);
-        if (n < 0 && errno == EINTR)
-            continue;
-        if (n <= 0) {
-            snprintf(err, errlen, "%s: write failed: %s", path, strerror(errno));
-            goto fail;
-        }
-        p += n;
-        left -= (size_t)n;
+    return 0;
+}
+
+int tc_atomic_append(tc_atomic_file *f, const void *buf, size_t len, char *err, size_t errlen)
+{
+    return write_all(f->fd, f->path ? f->path : "output", buf, len, err, errlen);
+}
+
+int tc_atomic_commit(tc_atomic_file *f, char *err, size_t errlen)
+{
+    if (f->through) {
+        int bad = close(f->fd) != 0;
+        f->fd = -1;
+        if (bad)
+            snprintf(err, errlen, "%s: close failed: %s", f->path ? f->path : "output", strerror(errno));
+        tc_atomic_abort(f);
+        return bad ? -1 : 0;
     }
     /* mkstemp makes 0600; a calibration or data file is meant to be shared read-only. */
-    if (fchmod(fd, 0644) != 0 || fsync(fd) != 0) {
-        snprintf(err, errlen, "%s: %s", path, strerror(errno));
-        goto fail;
+    if (fchmod(f->fd, 0644) != 0 || fsync(f->fd) != 0) {
+        snprintf(err, errlen, "%s: %s", f->path, strerror(errno));
+        tc_atomic_abort(f);
+        return -1;
     }
-    if (close(fd) != 0) {
-        fd = -1;
-        snprintf(err, errlen, "%s: close failed: %s", path, strerror(errno));
-        goto fail;
+    int bad = close(f->fd) != 0;
+    f->fd = -1;
+    if (bad) {
+        snprintf(err, errlen, "%s: close failed: %s", f->path, strerror(errno));
+        tc_atomic_abort(f);
+        return -1;
     }
-    fd = -1;
-    if (rename(tmp, path) != 0) {
-        snprintf(err, errlen, "%s: rename failed: %s", path, strerror(errno));
-        goto fail;
+    if (rename(f->tmp, f->path) != 0) {
+        snprintf(err, errlen, "%s: rename failed: %s", f->path, strerror(errno));
+        tc_atomic_abort(f);
+        return -1;
     }
-    int dfd = open(dirname(dcopy), O_RDONLY | O_DIRECTORY);
+    free(f->tmp);
+    f->tmp = NULL; /* renamed: nothing to unlink */
+    int dfd = open(dirname(f->path), O_RDONLY | O_DIRECTORY); /* dirname may modify path */
     if (dfd >= 0) {
         fsync(dfd); /* best effort: the rename is what makes it atomic */
         close(dfd);
     }
-    free(tmp);
-    free(dcopy);
+    tc_atomic_abort(f);
     return 0;
-fail:
-    if (fd >= 0)
-        close(fd);
-    unlink(tmp);
-fail_nofd:
-    free(tmp);
-    free(dcopy);
-    return -1;
+}
+
+void tc_atomic_abort(tc_atomic_file *f)
+{
+    if (f->fd >= 0)
+        close(f->fd);
+    if (f->tmp)
+        unlink(f->tmp);
+    free(f->tmp);
+    free(f->path);
+    memset(f, 0, sizeof *f);
+    f->fd = -1;
+}
+
+int tc_atomic_write(const char *path, const void *buf, size_t len, char *err, size_t errlen)
+{
+    tc_atomic_file f;
+    if (tc_atomic_open(&f, path, err, errlen) != 0)
+        return -1;
+    if (tc_atomic_append(&f, buf, len, err, errlen) != 0) {
+        tc_atomic_abort(&f);
+        return -1;
+    }
+    return tc_atomic_commit(&f, err, errlen);
 }

@@ -121,22 +121,13 @@ static void free_fields(char **f, int n)
         free(f[i]);
 }
 
-int tc_csv_parse(const char *text, size_t len, const char *name, tc_csv *csv, char *err,
-                 size_t errlen)
+/* The line loop of both parsers: from text[pos], numbering lines after `line`; with
+ * have_header set, csv->ncols and header_line are the header's and every line is a row. */
+static int parse_lines(const char *text, size_t len, size_t pos, int line, char eol, int have_header,
+                       const char *name, tc_csv *csv, char *err, size_t errlen)
 {
-    memset(csv, 0, sizeof *csv);
     char *fields[CSV_MAX_COLS];
     int rows_cap = 0;
-    size_t pos = 0;
-    int line = 0;
-    int have_header = 0;
-    if (!name)
-        name = "<input>";
-    if (len >= 3 && memcmp(text, "\xEF\xBB\xBF", 3) == 0)
-        pos = 3; /* a UTF-8 byte-order mark, as spreadsheets write */
-    /* Lines end at LF or CR LF; a file with no LF at all ends them at CR (old Mac files). A CR
-     * inside a line of an LF file stays in the line (and is refused where it matters). */
-    const char eol = len > 0 && !memchr(text, '\n', len) ? '\r' : '\n';
     while (pos < len) {
         size_t start = pos;
         while (pos < len && text[pos] != eol)
@@ -261,6 +252,32 @@ int tc_csv_parse(const char *text, size_t len, const char *name, tc_csv *csv, ch
 fail:
     tc_csv_fini(csv);
     return -1;
+}
+
+char tc_csv_eol(const char *text, size_t len)
+{
+    /* Lines end at LF or CR LF; a file with no LF at all ends them at CR (old Mac files). A CR
+     * inside a line of an LF file stays in the line (and is refused where it matters). */
+    return len > 0 && !memchr(text, '\n', len) && memchr(text, '\r', len) ? '\r' : '\n';
+}
+
+int tc_csv_parse(const char *text, size_t len, const char *name, tc_csv *csv, char *err,
+                 size_t errlen)
+{
+    memset(csv, 0, sizeof *csv);
+    size_t pos = 0;
+    if (len >= 3 && memcmp(text, "\xEF\xBB\xBF", 3) == 0)
+        pos = 3; /* a UTF-8 byte-order mark, as spreadsheets write */
+    return parse_lines(text, len, pos, 0, tc_csv_eol(text, len), 0, name ? name : "<input>", csv, err, errlen);
+}
+
+int tc_csv_parse_rows(const char *text, size_t len, const char *name, int first_line, char eol,
+                      const tc_csv *header, tc_csv *out_rows, char *err, size_t errlen)
+{
+    memset(out_rows, 0, sizeof *out_rows);
+    out_rows->ncols = header->ncols;
+    out_rows->header_line = header->header_line;
+    return parse_lines(text, len, 0, first_line - 1, eol, 1, name ? name : "<input>", out_rows, err, errlen);
 }
 
 void tc_csv_fini(tc_csv *csv)

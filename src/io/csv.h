@@ -32,6 +32,17 @@ int tc_csv_parse(const char *text, size_t len, const char *name, tc_csv *out_csv
                  size_t errlen);
 void tc_csv_fini(tc_csv *csv);
 
+/* Streaming, for inputs too large to hold (tcal-apply): parse the first piece of a file with
+ * tc_csv_parse (it must hold the header), then each following piece of whole lines with
+ * tc_csv_parse_rows as rows under that header. first_line: the line number of the piece's
+ * first line; eol: the line end of the file, tc_csv_eol() of its first piece. out_rows has
+ * ncols and header_line of header, no cols and no metadata. Returns 0, or -1 with
+ * "name:line: what was expected" in err. */
+int tc_csv_parse_rows(const char *text, size_t len, const char *name, int first_line, char eol,
+                      const tc_csv *header, tc_csv *out_rows, char *err, size_t errlen);
+/* '\r' if text has CRs and no LF (old Mac line ends), else '\n'. */
+char tc_csv_eol(const char *text, size_t len);
+
 /* Column index of a header name, or -1. */
 int tc_csv_col(const tc_csv *csv, const char *name);
 /* Metadata value for a key, or NULL. */

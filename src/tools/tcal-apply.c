@@ -8,7 +8,9 @@
 #include "core/tcmath.h"
 #include "trackcal/calib.h"
 
+#include <errno.h>
 #include <getopt.h>
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -51,6 +53,103 @@ static void put_field(FILE *f, const char *s)
         fputc(*s, f);
     }
     fputc('"', f);
+}
+
+/* Pieces of at most this many bytes of whole lines are parsed and corrected at a time. */
+#define CHUNK_MAX (4u << 20)
+
+static const char *const need[7] = {"x", "y", "z", "qw", "qx", "qy", "qz"};
+static const char *const added[3] = {"level", "region", "flags"};
+
+typedef struct {
+    const tc_calib *cal;
+    const tc_apply_options *ao;
+    int level;
+    const char *name;
+    int col[7];  /* input columns of x,y,z,qw,qx,qy,qz */
+    int acol[3]; /* output columns of level, region, flags */
+    int ncols;   /* output columns */
+} apply_ctx;
+
+static int setup_columns(const tc_csv *hdr, apply_ctx *c)
+{
+    for (int i = 0; i < 7; i++)
+        if ((c->col[i] = tc_csv_col(hdr, need[i])) < 0) {
+            fprintf(stderr, "tcal-apply: %s:%d: header lacks column '%s' (need x,y,z,qw,qx,qy,qz)\n", c->name,
+                    hdr->header_line, need[i]);
+            return -1;
+        }
+    c->ncols = hdr->ncols;
+    for (int i = 0; i < 3; i++)
+        c->acol[i] = tc_csv_col(hdr, added[i]) >= 0 ? tc_csv_col(hdr, added[i]) : c->ncols++;
+    return 0;
+}
+
+static void put_header(FILE *out, const tc_csv *hdr, const apply_ctx *c)
+{
+    for (int i = 0; i < c->ncols; i++) {
+        if (i)
+            fputc(',', out);
+        put_field(out, i < hdr->ncols ? hdr->cols[i] : added[i == c->acol[0] ? 0 : i == c->acol[1] ? 1 : 2]);
+    }
+    fputc('\n', out);
+}
+
+/* Correct every row of part into out. -1 (message printed) at the first bad row. */
+static int apply_rows(const tc_csv *part, const apply_ctx *c, FILE *out)
+{
+    char num[7][40], extra[3][16];
+    for (int r = 0; r < part->nrows; r++) {
+        char *const *cell = part->cell[r];
+        const int line = part->row_line[r];
+        double v[7];
+        for (int i = 0; i < 7; i++)
+            if (tc_parse_double(cell[c->col[i]], &v[i]) != 0) {
+                fprintf(stderr, "tcal-apply: %s:%d: column '%s': expected a finite number, got '%s'\n", c->name,
+                        line, need[i], cell[c->col[i]]);
+                return -1;
+            }
+        for (int i = 0; i < 3; i++)
+            if (fabs(v[i]) > TC_COORD_MAX) {
+                fprintf(stderr, "tcal-apply: %s:%d: column '%s': %g is beyond any tracker's range (|x| <= %g)\n",
+                        c->name, line, need[i], v[i], TC_COORD_MAX);
+                return -1;
+            }
+        tc_pose in = {{v[0], v[1], v[2]}, {v[3], v[4], v[5], v[6]}};
+        double qn = tc_q_norm(in.q);
+        if (fabs(qn - 1) > TC_QUAT_NORM_TOL) {
+            fprintf(stderr, "tcal-apply: %s:%d: quaternion has norm %.6g, expected 1 within %g\n", c->name, line,
+                    qn, TC_QUAT_NORM_TOL);
+            return -1;
+        }
+        in.q = tc_q_normalize(in.q);
+        tc_result res;
+        if (tc_calib_apply(c->cal, c->ao, &in, &res) != TC_OK) {
+            fprintf(stderr, "tcal-apply: %s:%d: sample rejected\n", c->name, line);
+            return -1;
+        }
+        const double o[7] = {res.pose.p.x, res.pose.p.y, res.pose.p.z, res.pose.q.w,
+                             res.pose.q.x, res.pose.q.y, res.pose.q.z};
+        for (int i = 0; i < 7; i++)
+            snprintf(num[i], sizeof num[i], "%.17g", o[i]);
+        snprintf(extra[0], sizeof extra[0], "%d", res.level);
+        snprintf(extra[1], sizeof extra[1], "%s", tc_name_of(tc_names_region, res.region));
+        snprintf(extra[2], sizeof extra[2], "%u", res.flags);
+        for (int i = 0; i < c->ncols; i++) {
+            if (i)
+                fputc(',', out);
+            const char *s = NULL;
+            for (int k = 0; k < 7 && c->level > 0; k++) /* level 0: the input's own digits */
+                if (c->col[k] == i)
+                    s = num[k];
+            for (int k = 0; k < 3; k++)
+                if (c->acol[k] == i)
+                    s = extra[k];
+            put_field(out, s ? s : cell[i]);
+        }
+        fputc('\n', out);
+    }
+    return 0;
 }
 
 int main(int argc, char **argv)
@@ -99,37 +198,27 @@ int main(int argc, char **argv)
     char err[512];
     int rc = EXIT_DATA;
     tc_calib *cal = NULL;
-    char *text = NULL, *obuf = NULL;
-    size_t len, olen = 0;
-    tc_csv csv = {0};
-    FILE *out = NULL;
+    char *buf = NULL;
+    tc_csv hdr = {0}, rows = {0};
+    FILE *in = NULL;
+    tc_atomic_file af = {.fd = -1};
+    int af_open = 0;
     if (tc_calfile_load(argv[optind], &cal, NULL, err, sizeof err) != TC_OK) {
         fprintf(stderr, "tcal-apply: %s\n", err);
         goto out;
     }
-    if (tc_read_file(in_path, &text, &len, 1u << 30, err, sizeof err) != 0) {
-        fprintf(stderr, "tcal-apply: %s\n", err);
+    const int from_stdin = strcmp(in_path, "-") == 0;
+    const char *in_name = from_stdin ? "<stdin>" : in_path;
+    in = from_stdin ? stdin : fopen(in_path, "rb");
+    if (!in) {
+        fprintf(stderr, "tcal-apply: %s: %s\n", in_path, strerror(errno));
         goto out;
     }
-    const char *in_name = strcmp(in_path, "-") == 0 ? "<stdin>" : in_path;
-    if (tc_csv_parse(text, len, in_name, &csv, err, sizeof err) != 0) {
-        fprintf(stderr, "tcal-apply: %s\n", err);
+    buf = malloc(CHUNK_MAX + 1);
+    if (!buf) {
+        fprintf(stderr, "tcal-apply: out of memory\n");
         goto out;
     }
-    static const char *const need[7] = {"x", "y", "z", "qw", "qx", "qy", "qz"};
-    int col[7];
-    for (int i = 0; i < 7; i++)
-        if ((col[i] = tc_csv_col(&csv, need[i])) < 0) {
-            fprintf(stderr, "tcal-apply: %s:%d: header lacks column '%s' (need x,y,z,qw,qx,qy,qz)\n", in_name,
-                    csv.header_line, need[i]);
-            goto out;
-        }
-    static const char *const added[3] = {"level", "region", "flags"};
-    int acol[3];
-    int ncols = csv.ncols;
-    for (int i = 0; i < 3; i++)
-        acol[i] = tc_csv_col(&csv, added[i]) >= 0 ? tc_csv_col(&csv, added[i]) : ncols++;
-
     tc_apply_options ao;
     tc_apply_options_default(cal, &ao);
     ao.level = (int)level;
@@ -139,72 +228,95 @@ int main(int argc, char **argv)
     }
     if (max_steps)
         ao.max_steps = (int)max_steps;
-
-    out = out_path ? open_memstream(&obuf, &olen) : stdout;
-    if (!out) {
-        fprintf(stderr, "tcal-apply: out of memory\n");
-        goto out;
-    }
-    for (int i = 0; i < ncols; i++) {
-        if (i)
-            fputc(',', out);
-        put_field(out, i < csv.ncols ? csv.cols[i] : added[i == acol[0] ? 0 : i == acol[1] ? 1 : 2]);
-    }
-    fputc('\n', out);
-    char num[7][40], extra[3][16];
-    for (int r = 0; r < csv.nrows; r++) {
-        double v[7];
-        for (int i = 0; i < 7; i++)
-            if (tc_parse_double(csv.cell[r][col[i]], &v[i]) != 0) {
-                fprintf(stderr, "tcal-apply: %s:%d: column '%s': expected a finite number, got '%s'\n", in_name,
-                        csv.row_line[r], need[i], csv.cell[r][col[i]]);
-                goto out;
-            }
-        for (int i = 0; i < 3; i++)
-            if (fabs(v[i]) > TC_COORD_MAX) {
-                fprintf(stderr, "tcal-apply: %s:%d: column '%s': %g is beyond any tracker's range (|x| <= %g)\n",
-                        in_name, csv.row_line[r], need[i], v[i], TC_COORD_MAX);
-                goto out;
-            }
-        tc_pose in = {{v[0], v[1], v[2]}, {v[3], v[4], v[5], v[6]}};
-        double qn = tc_q_norm(in.q);
-        if (fabs(qn - 1) > TC_QUAT_NORM_TOL) {
-            fprintf(stderr, "tcal-apply: %s:%d: quaternion has norm %.6g, expected 1 within %g\n", in_name,
-                    csv.row_line[r], qn, TC_QUAT_NORM_TOL);
-            goto out;
-        }
-        in.q = tc_q_normalize(in.q);
-        tc_result res;
-        if (tc_calib_apply(cal, &ao, &in, &res) != TC_OK) {
-            fprintf(stderr, "tcal-apply: %s:%d: sample rejected\n", in_name, csv.row_line[r]);
-            goto out;
-        }
-        const double o[7] = {res.pose.p.x, res.pose.p.y, res.pose.p.z, res.pose.q.w,
-                             res.pose.q.x, res.pose.q.y, res.pose.q.z};
-        for (int i = 0; i < 7; i++)
-            snprintf(num[i], sizeof num[i], "%.17g", o[i]);
-        snprintf(extra[0], sizeof extra[0], "%d", res.level);
-        snprintf(extra[1], sizeof extra[1], "%s", tc_name_of(tc_names_region, res.region));
-        snprintf(extra[2], sizeof extra[2], "%u", res.flags);
-        for (int i = 0; i < ncols; i++) {
-            if (i)
-                fputc(',', out);
-            const char *s = NULL;
-            for (int k = 0; k < 7 && level > 0; k++) /* level 0: the input's own digits */
-                if (col[k] == i)
-                    s = num[k];
-            for (int k = 0; k < 3; k++)
-                if (acol[k] == i)
-                    s = extra[k];
-            put_field(out, s ? s : csv.cell[r][i]);
-        }
-        fputc('\n', out);
-    }
     if (out_path) {
-        int bad = fclose(out) != 0;
-        out = NULL;
-        if (bad || tc_atomic_write(out_path, obuf, olen, err, sizeof err) != 0) {
-            fprintf(stderr, "tcal-apply: %s\n", bad ? "out of memory" : err);
+        if (tc_atomic_open(&af, out_path, err, sizeof err) != 0) {
+            fprintf(stderr, "tcal-apply: %s\n", err);
+            goto out;
+        }
+        af_open = 1;
+    }
+
+    /* The input is read and corrected in pieces of whole lines (at most CHUNK_MAX bytes), so
+     * a recording of any length runs in bounded memory. The first piece holds the header. */
+    apply_ctx ctx = {.cal = cal, .ao = &ao, .level = (int)level, .name = in_name};
+    size_t have = 0;
+    int eof = 0, first = 1, line = 1;
+    char eol = '\n';
+    for (;;) {
+        while (!eof && have < CHUNK_MAX) {
+            size_t n = fread(buf + have, 1, CHUNK_MAX - have, in);
+            if (n == 0) {
+                if (ferror(in)) {
+                    fprintf(stderr, "tcal-apply: %s: read error\n", in_name);
+                    goto out;
+                }
+                eof = 1;
+            }
+            have += n;
+        }
+        if (first)
+            eol = tc_csv_eol(buf, have);
+        size_t cut = have;
+        if (!eof) { /* up to the last whole line */
+            while (cut > 0 && buf[cut - 1] != eol)
+                cut--;
+            if (cut == 0) {
+                fprintf(stderr, "tcal-apply: %s:%d: line longer than %u bytes\n", in_name, line, CHUNK_MAX);
+                goto out;
+            }
+        }
+        const tc_csv *part;
+        if (first) {
+            if (tc_csv_parse(buf, cut, in_name, &hdr, err, sizeof err) != 0) {
+                fprintf(stderr, "tcal-apply: %s%s\n", err,
+                        eof ? "" : " (the header must come within the first 4 MiB)");
+                goto out;
+            }
+            if (setup_columns(&hdr, &ctx) != 0)
+                goto out;
+            part = &hdr;
+        } else {
+            if (tc_csv_parse_rows(buf, cut, in_name, line, eol, &hdr, &rows, err, sizeof err) != 0) {
+                fprintf(stderr, "tcal-apply: %s\n", err);
+                goto out;
+            }
+            part = &rows;
+        }
+        char *obuf = NULL;
+        size_t olen = 0;
+        FILE *mem = open_memstream(&obuf, &olen);
+        if (!mem) {
+            fprintf(stderr, "tcal-apply: out of memory\n");
+            goto out;
+        }
+        if (first)
+            put_header(mem, &hdr, &ctx);
+        int bad = apply_rows(part, &ctx, mem);
+        bad |= fclose(mem) != 0;
+        if (!bad && olen) {
+            if (af_open)
+                bad = tc_atomic_append(&af, obuf, olen, err, sizeof err) != 0;
+            else if (fwrite(obuf, 1, olen, stdout) != olen)
+                bad = 1, snprintf(err, sizeof err, "write error on standard output");
+            if (bad)
+                fprintf(stderr, "tcal-apply: %s\n", err);
+        }
+        free(obuf);
+        tc_csv_fini(&rows);
+        if (bad)
+            goto out;
+        for (size_t i = 0; i < cut; i++)
+            line += buf[i] == eol;
+        memmove(buf, buf + cut, have - cut);
+        have -= cut;
+        first = 0;
+        if (eof && have == 0)
+            break;
+    }
+    if (af_open) {
+        af_open = 0;
+        if (tc_atomic_commit(&af, err, sizeof err) != 0) {
+            fprintf(stderr, "tcal-apply: %s\n", err);
             goto out;
         }
     } else if (fflush(stdout) != 0 || ferror(stdout)) {
@@ -213,11 +325,13 @@ int main(int argc, char **argv)
     }
     rc = 0;
 out:
-    if (out && out != stdout)
-        fclose(out);
-    free(obuf);
-    free(text);
-    tc_csv_fini(&csv);
+    if (af_open)
+        tc_atomic_abort(&af); /* a regular -o file is left as it was */
+    if (in && in != stdin)
+        fclose(in);
+    free(buf);
+    tc_csv_fini(&rows);
+    tc_csv_fini(&hdr);
     tc_calib_destroy(cal);
     return rc;
 }

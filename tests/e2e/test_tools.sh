@@ -215,6 +215,46 @@ wait
 [ "$(wc -l <"$T/fifo.out")" -eq "$(wc -l <"$T/samples.csv")" ] || fail "-o FIFO: output did not come through"
 ok hostile-inputs
 
+# ---- a recording larger than memory wants: corrected in pieces, same rows, bounded RSS ----
+# 36 MB of samples (the 80 above, 3000 times) goes through in 4 MiB pieces: the output is the
+# small file's output repeated, peak RSS stays far below what holding it would take, and a bad
+# row deep inside is reported at its own line with nothing written.
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o "$T/small.out" || fail "small apply"
+python3 - "$T" "$BIN/tcal-apply" <<'PY' || fail "streaming apply"
+import os, resource, subprocess, sys
+t, apply_ = sys.argv[1], sys.argv[2]
+lines = open(os.path.join(t, "samples.csv")).read().splitlines(True)
+head, body = lines[0], lines[1:]
+with open(os.path.join(t, "big.csv"), "w") as f:
+    f.write(head)
+    for _ in range(3000):
+        f.writelines(body)
+size = os.path.getsize(os.path.join(t, "big.csv"))
+subprocess.run([apply_, os.path.join(t, "cal.tcal"), "-i", os.path.join(t, "big.csv"), "-o",
+                os.path.join(t, "big.out")], check=True)
+rss_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+small = open(os.path.join(t, "small.out")).read().splitlines(True)
+want = small[0] + "".join(small[1:]) * 3000
+got = open(os.path.join(t, "big.out")).read()
+assert got == want, "streamed output differs from the small file's, repeated"
+assert size > 30e6 and rss_mb < 100, "input %.1f MB, peak RSS %.0f MB" % (size / 1e6, rss_mb)
+# a bad number on line 200001 (past the first pieces): named there, no output file
+bad = body * 3000
+row = 200001 - 2
+bad[row] = "0.0,abc," + bad[row].split(",", 2)[2]
+with open(os.path.join(t, "bad.csv"), "w") as f:
+    f.write(head)
+    f.writelines(bad)
+r = subprocess.run([apply_, os.path.join(t, "cal.tcal"), "-i", os.path.join(t, "bad.csv"), "-o",
+                    os.path.join(t, "bad.out")], capture_output=True, text=True)
+assert r.returncode == 1 and "bad.csv:200001: column 'qw'" in r.stderr, (r.returncode, r.stderr)
+assert not os.path.exists(os.path.join(t, "bad.out")), "a refused input left an output file"
+assert not [n for n in os.listdir(t) if ".tmp" in n], "temporary file left"
+print("ok: streaming: %.1f MB in, peak RSS %.0f MB" % (size / 1e6, rss_mb))
+PY
+rm -f "$T/big.csv" "$T/big.out" "$T/bad.csv"
+ok streaming
+
 # ---- usage ----
 for t in tcal-build tcal-eval tcal-apply; do
     out=$("$BIN/$t" --help 2>/dev/null); rc=$?
