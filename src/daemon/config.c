@@ -757,6 +757,13 @@ static int validate_lines(const tcd_config *cfg, const int *seen_line, const cha
 
 _Static_assert(NKEYS <= TCD_CONFIG_MAX_KEYS, "tcd_config_lines too small");
 
+void tcd_config_forget_line(tcd_config_lines *lines, const char *section, const char *key)
+{
+    for (size_t i = 0; i < NKEYS; i++)
+        if (strcmp(keys[i].section, section) == 0 && strcmp(keys[i].key, key) == 0)
+            lines->line[i] = 0;
+}
+
 int tcd_config_parse(const char *text, size_t len, const char *name, tcd_config *cfg, char *err,
                      size_t errlen)
 {

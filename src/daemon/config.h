@@ -124,6 +124,8 @@ int tcd_config_parse_values(const char *text, size_t len, const char *name, tcd_
 /* where names the origin of a clash no file line explains (e.g. "F + command line"); NULL = name. */
 int tcd_config_check_rules(const tcd_config *cfg, const tcd_config_lines *lines, const char *name,
                            const char *where, char *err, size_t errlen);
+/* The command line set section.key: a clash involving it is no longer the file's line. */
+void tcd_config_forget_line(tcd_config_lines *lines, const char *section, const char *key);
 
 /* Parse "flock:PATH[,opt...]", "fastrak:PATH[,opt...]" or "sim:SCENE[,opt...]".
  * Returns 0 or -1 with a one-line reason in err. */

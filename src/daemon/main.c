@@ -6,6 +6,7 @@
 #include "physics/scene.h"
 
 #include <errno.h>
+#include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -108,8 +109,29 @@ struct override {
     const char *device, *calibration, *level, *solver, *unix_path, *udp, *watchdog, *log_level, *vrpn, *igtl;
 };
 
-static int apply_overrides(const struct override *o, tcd_config *cfg, char *err, size_t errlen)
+/* Set what the command line gives, and forget the file's line of each key it replaces (a
+ * clash the override causes is then reported as the command line's, not the file's). */
+static int apply_overrides(const struct override *o, tcd_config *cfg, tcd_config_lines *lines, char *err,
+                           size_t errlen)
 {
+    static const struct {
+        size_t off;
+        const char *section, *key;
+    } keyof[] = {
+        {offsetof(struct override, device), "device", "device"},
+        {offsetof(struct override, calibration), "calibration", "file"},
+        {offsetof(struct override, level), "calibration", "level"},
+        {offsetof(struct override, solver), "calibration", "solver"},
+        {offsetof(struct override, unix_path), "unix", "socket"},
+        {offsetof(struct override, udp), "udp", "listen"},
+        {offsetof(struct override, watchdog), "device", "watchdog"},
+        {offsetof(struct override, log_level), "log", "level"},
+        {offsetof(struct override, vrpn), "vrpn", "vrpn"},
+        {offsetof(struct override, igtl), "igtl", "igtl"},
+    };
+    for (size_t i = 0; i < sizeof keyof / sizeof keyof[0]; i++)
+        if (*(const char *const *)((const char *)o + keyof[i].off))
+            tcd_config_forget_line(lines, keyof[i].section, keyof[i].key);
     char why[300];
     if (o->device && tcd_device_spec_parse(o->device, &cfg->device, why, sizeof why) < 0) {
         snprintf(err, errlen, "--device: %s", why);
@@ -249,7 +271,7 @@ int main(int argc, char **argv)
     char err[1024];
     tcd_config_lines lines;
     if (load_config_file(config_path, explicit_config, &d.cfg, &lines, err, sizeof err) < 0 ||
-        apply_overrides(&o, &d.cfg, err, sizeof err) < 0 ||
+        apply_overrides(&o, &d.cfg, &lines, err, sizeof err) < 0 ||
         tcd_config_check_rules(&d.cfg, &lines, config_path, "command line", err, sizeof err) < 0) {
         fprintf(stderr, "trackcald: %s\n", err);
         return 1;

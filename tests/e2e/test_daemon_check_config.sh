@@ -53,6 +53,10 @@ check_fails "clash made by --udp" "good.conf:5: listen: expected a UDP port othe
     --config "$WORK/good.conf" --vrpn 4000
 check_fails "clash between two overrides" "^trackcald: command line: vrpn and igtl both on port 4200" \
     --config "$WORK/good.conf" --vrpn 4200 --igtl 4200
+# ...also when the file has lines for those keys: the command line replaced them.
+printf '[udp]\nlisten = 127.0.0.1:3885\n[vrpn]\nvrpn = none\n' >"$WORK/over.conf"
+check_fails "override clash over file keys" "^trackcald: command line: vrpn and udp listen both on UDP port 3884" \
+    --config "$WORK/over.conf" --vrpn 3884 --udp 127.0.0.1:3884
 
 # A sim: device's scene is loaded as at start: an unknown one fails, naming it.
 check_fails "unknown sim scene" "sim:nosuch: .*nosuch" --config "$WORK/good.conf" --device sim:nosuch
