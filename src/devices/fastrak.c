@@ -320,7 +320,8 @@ int tcd_fastrak_startup_step(tcd_fastrak_startup *sm, int64_t now_ns, const uint
         fput(out, "c");
         snprintf(out->msg, sizeof(out->msg), "fastrak: output still on, stop output again (%d of %d)",
                  sm->restops, F_MAX_RESTOPS);
-        fnext(sm, F_STATUS, now_ns + sm->t.stop_ns);
+        /* as after the first 'c': a ^Y, if configured, was surely lost with it */
+        fnext(sm, sm->t.reinit ? F_REINIT : F_STATUS, now_ns + sm->t.stop_ns);
         out->deadline_ns = sm->deadline;
         return TCD_STEP_RUNNING;
     }

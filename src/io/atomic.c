@@ -48,9 +48,17 @@ int tc_atomic_open(tc_atomic_file *f, const char *path, char *err, size_t errlen
         f->path = strdup(path); /* for messages; NULL only without memory */
         return 0;
     }
+    /* A symlink (also /dev/stdout -> /proc/self/fd/1 when stdout is a file): replace the file
+     * it points at and keep the link; renaming over the link would replace the link itself. */
+    struct stat lst;
+    char *real = NULL;
+    if (lstat(path, &lst) == 0 && S_ISLNK(lst.st_mode))
+        real = realpath(path, NULL); /* NULL for a dangling link: then the link's own name */
+    if (real) /* (a link to a device or FIFO was written through above: stat follows links) */
+        path = real;
     size_t plen = strlen(path);
     f->tmp = malloc(plen + 16);
-    f->path = strdup(path);
+    f->path = real ? real : strdup(path);
     if (!f->tmp || !f->path) {
         snprintf(err, errlen, "%s: out of memory", path);
         tc_atomic_abort(f);

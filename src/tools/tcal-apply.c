@@ -11,9 +11,11 @@
 #include <errno.h>
 #include <getopt.h>
 #include <math.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #define EXIT_DATA 1
 #define EXIT_USAGE 2
@@ -53,6 +55,18 @@ static void put_field(FILE *f, const char *s)
         fputc(*s, f);
     }
     fputc('"', f);
+}
+
+/* The temporary file of -o while it is written: a signal that ends the run removes it. */
+static const char *volatile g_tmp_path;
+
+static void on_fatal_signal(int sig)
+{
+    const char *p = g_tmp_path;
+    if (p)
+        unlink(p); /* async-signal-safe */
+    signal(sig, SIG_DFL);
+    raise(sig);
 }
 
 /* Pieces of at most this many bytes of whole lines are parsed and corrected at a time. */
@@ -228,12 +242,23 @@ int main(int argc, char **argv)
     }
     if (max_steps)
         ao.max_steps = (int)max_steps;
+    if (out_path && strcmp(out_path, "-") == 0)
+        out_path = NULL; /* -o - is standard output, as -i - is standard input */
     if (out_path) {
+        const int sigs[] = {SIGINT, SIGTERM, SIGHUP};
+        for (size_t i = 0; i < sizeof sigs / sizeof sigs[0]; i++) {
+            struct sigaction sa;
+            memset(&sa, 0, sizeof sa);
+            sa.sa_handler = on_fatal_signal;
+            sigemptyset(&sa.sa_mask);
+            sigaction(sigs[i], &sa, NULL);
+        }
         if (tc_atomic_open(&af, out_path, err, sizeof err) != 0) {
             fprintf(stderr, "tcal-apply: %s\n", err);
             goto out;
         }
         af_open = 1;
+        g_tmp_path = af.tmp;
     }
 
     /* The input is read and corrected in pieces of whole lines (at most CHUNK_MAX bytes), so
@@ -315,6 +340,7 @@ int main(int argc, char **argv)
     }
     if (af_open) {
         af_open = 0;
+        g_tmp_path = NULL; /* renamed into place, or removed by commit on failure */
         if (tc_atomic_commit(&af, err, sizeof err) != 0) {
             fprintf(stderr, "tcal-apply: %s\n", err);
             goto out;
@@ -325,6 +351,7 @@ int main(int argc, char **argv)
     }
     rc = 0;
 out:
+    g_tmp_path = NULL;
     if (af_open)
         tc_atomic_abort(&af); /* a regular -o file is left as it was */
     if (in && in != stdin)

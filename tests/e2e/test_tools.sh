@@ -250,10 +250,31 @@ r = subprocess.run([apply_, os.path.join(t, "cal.tcal"), "-i", os.path.join(t, "
 assert r.returncode == 1 and "bad.csv:200001: column 'qw'" in r.stderr, (r.returncode, r.stderr)
 assert not os.path.exists(os.path.join(t, "bad.out")), "a refused input left an output file"
 assert not [n for n in os.listdir(t) if ".tmp" in n], "temporary file left"
+# interrupted while writing -o: the temporary file goes, no output appears
+import signal, time
+p = subprocess.Popen([apply_, os.path.join(t, "cal.tcal"), "-i", os.path.join(t, "big.csv"), "-o",
+                      os.path.join(t, "sig.out")])
+time.sleep(0.4)
+p.send_signal(signal.SIGINT)
+assert p.wait() == -signal.SIGINT, "tcal-apply did not die of SIGINT"
+assert not [n for n in os.listdir(t) if n.startswith("sig.out")], "SIGINT left %s" % os.listdir(t)
 print("ok: streaming: %.1f MB in, peak RSS %.0f MB" % (size / 1e6, rss_mb))
 PY
 rm -f "$T/big.csv" "$T/big.out" "$T/bad.csv"
 ok streaming
+
+# -o through a symlink replaces the file it points at and keeps the link; -o /dev/stdout with
+# stdout redirected to a file fills that file; -o - is standard output.
+echo old >"$T/target.csv"
+ln -s target.csv "$T/link.csv"
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o "$T/link.csv" || fail "-o through a symlink"
+[ -L "$T/link.csv" ] || fail "-o replaced the symlink itself"
+cmp -s "$T/target.csv" "$T/small.out" || fail "-o through a symlink: the target does not hold the output"
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o /dev/stdout >"$T/redir.csv" || fail "-o /dev/stdout"
+cmp -s "$T/redir.csv" "$T/small.out" || fail "-o /dev/stdout into a redirected file"
+(cd "$T" && "$BIN/tcal-apply" cal.tcal -i samples.csv -o - >"$T/dash.csv") || fail "-o -"
+cmp -s "$T/dash.csv" "$T/small.out" && [ ! -e "$T/-" ] || fail "-o - is not standard output"
+ok output-targets
 
 # ---- usage ----
 for t in tcal-build tcal-eval tcal-apply; do
