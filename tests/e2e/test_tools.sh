@@ -230,8 +230,13 @@ with open(os.path.join(t, "big.csv"), "w") as f:
     for _ in range(3000):
         f.writelines(body)
 size = os.path.getsize(os.path.join(t, "big.csv"))
+# In the sanitizer build ASan's quarantine keeps freed memory (256 MB by default): keep it
+# small so the peak RSS measures the program (other builds ignore the variable).
+env = dict(os.environ)
+env["ASAN_OPTIONS"] = ":".join(x for x in (os.environ.get("ASAN_OPTIONS", ""),
+                                           "quarantine_size_mb=4:thread_local_quarantine_size_kb=64") if x)
 subprocess.run([apply_, os.path.join(t, "cal.tcal"), "-i", os.path.join(t, "big.csv"), "-o",
-                os.path.join(t, "big.out")], check=True)
+                os.path.join(t, "big.out")], check=True, env=env)
 rss_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
 small = open(os.path.join(t, "small.out")).read().splitlines(True)
 want = small[0] + "".join(small[1:]) * 3000
