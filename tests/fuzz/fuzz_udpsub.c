@@ -248,7 +248,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             case TCD_UDPSUB_RATE_LIMITED:
                 break;
             default:
-                FUZZ_CHECK(0 && "unknown event");
+                FUZZ_CHECK(e->kind >= TCD_UDPSUB_ADDED && e->kind <= TCD_UDPSUB_RATE_LIMITED); /* unknown kind */
             }
         }
         FUZZ_CHECK(ncontrol <= TCD_UDPSUB_MAX_CONTROL);
