@@ -137,10 +137,16 @@ static const struct {
     {"seed -4\n", "bad:1: expected an unsigned decimal seed"},
     {"seed 99999999999999999999999\n", "bad:1: expected an unsigned decimal seed"},
     {"object 1 2 3 4 5\n", "bad:1: expected 'object x y z axx ayy azz [axy axz ayz]'"},
+    /* found once the scene is complete, reported at the line of the thing that is wrong */
     {"transmitter 0 0 0 0 0 0\ngrid 2x2x2 spacing 4 origin 5 5 5\nsphere 0 0 1 2 100\n",
-     "bad:4: sphere 1 contains the transmitter"},
+     "bad:3: sphere 1 contains the transmitter"},
+    {"sphere 9 9 9 1 100\nsphere 0 0 1 2 conducting\ntransmitter 0 0 0 0 0 0\n# more\n"
+     "grid 2x2x2 spacing 4 origin 5 5 5\n",
+     "bad:2: sphere 2 contains the transmitter"},
     {"transmitter 0 0 0 0 0 0\ngrid 2x2x2 spacing 4 origin 5 5 5\nplane 0 0.5 ferro\n",
-     "bad:4: plane 1 passes through the transmitter"},
+     "bad:3: plane 1 passes through the transmitter"},
+    {"object 0 0 0 1 1 1\ntransmitter 0 0 0 0 0 0\ngrid 2x2x2 spacing 4 origin 5 5 5\n",
+     "bad:1: object 1 sits on the transmitter"},
 };
 
 START_TEST(bad_input_gives_file_line_message)

@@ -34,17 +34,20 @@ typedef struct {
     double radius;
     double mu;       /* relative permeability; ignored when conducting */
     int conducting;
+    int line;        /* where it was given, for errors found once the scene is complete */
 } scene_sphere;
 
 typedef struct {
     tc_vec3 c;
     double A[6];     /* xx yy zz xy xz yz, user frame, in³ */
+    int line;
 } scene_object;
 
 typedef struct {
     double z;
     double kappa;
     int conducting;
+    int line;
 } scene_plane;
 
 struct tcp_scene {
@@ -230,6 +233,7 @@ static int parse_line(parse_ctx *pc, tcp_scene *s, char **tok, int ntok, int see
         sp->radius = v[3];
         sp->conducting = 0;
         sp->mu = 0;
+        sp->line = pc->line;
         if (strcmp(tok[5], "conducting") == 0) {
             sp->conducting = 1;
         } else if (parse_num(tok[5], &sp->mu) != 0 || !(sp->mu > 0)) {
@@ -245,6 +249,7 @@ static int parse_line(parse_ctx *pc, tcp_scene *s, char **tok, int ntok, int see
             return perr(pc, "too many objects (at most %d)", SCENE_MAX_OBJECTS);
         scene_object *ob = &s->object[s->nobject++];
         ob->c = tc_v3(v[0], v[1], v[2]);
+        ob->line = pc->line;
         memset(ob->A, 0, sizeof ob->A);
         for (int i = 0; i < ntok - 4; i++)
             ob->A[i] = v[3 + i];
@@ -263,7 +268,7 @@ static int parse_line(parse_ctx *pc, tcp_scene *s, char **tok, int ntok, int see
             cond = 0;
         else
             return perr(pc, "expected 'conducting' or 'ferro' after plane kappa, got '%s'", tok[3]);
-        s->plane[s->nplane++] = (scene_plane){v[0], v[1], cond};
+        s->plane[s->nplane++] = (scene_plane){v[0], v[1], cond, pc->line};
     } else if (strcmp(kw, "gain") == 0 || strcmp(kw, "sensor_gain") == 0) {
         int sensor = strncmp(kw, "sensor_", 7) == 0;
         if ((rc = exact(pc, ntok, 4, sensor ? "sensor_gain gx gy gz" : "gain gx gy gz")) ||
@@ -369,8 +374,10 @@ static int scene_finish(parse_ctx *pc, tcp_scene *s)
         else
             tcp_sphere_permeable(sp->radius, sp->mu, A);
         tc_vec3 c = m3_apply_t(s->R_tx, tc_v3_sub(sp->c, s->tx_pos));
-        if (tcp_field_add_scatterer(f, c, A, sp->radius) != TC_OK || tc_v3_norm(c) <= sp->radius)
+        if (tcp_field_add_scatterer(f, c, A, sp->radius) != TC_OK || tc_v3_norm(c) <= sp->radius) {
+            pc->line = sp->line;
             return perr(pc, "sphere %d contains the transmitter", i + 1);
+        }
     }
     for (int i = 0; i < s->nobject; i++) {
         const scene_object *ob = &s->object[i];
@@ -380,15 +387,19 @@ static int scene_finish(parse_ctx *pc, tcp_scene *s)
         tc_m3_mul(Auser, s->R_tx, tmp);
         tc_m3_mul(Rt, tmp, Au);
         tc_vec3 c = m3_apply_t(s->R_tx, tc_v3_sub(ob->c, s->tx_pos));
-        if (!(tc_v3_norm(c) > 1e-3) || tcp_field_add_scatterer(f, c, Au, 0) != TC_OK)
+        if (!(tc_v3_norm(c) > 1e-3) || tcp_field_add_scatterer(f, c, Au, 0) != TC_OK) {
+            pc->line = ob->line;
             return perr(pc, "object %d sits on the transmitter", i + 1);
+        }
     }
     for (int i = 0; i < s->nplane; i++) {
         const scene_plane *pl = &s->plane[i];
         tc_vec3 p0 = m3_apply_t(s->R_tx, tc_v3_sub(tc_v3(0, 0, pl->z), s->tx_pos));
         tc_vec3 n = m3_apply_t(s->R_tx, tc_v3(0, 0, 1));
-        if (fabs(tc_v3_dot(p0, n)) < 1e-3 || tcp_field_add_plane(f, p0, n, pl->kappa, pl->conducting) != TC_OK)
+        if (fabs(tc_v3_dot(p0, n)) < 1e-3 || tcp_field_add_plane(f, p0, n, pl->kappa, pl->conducting) != TC_OK) {
+            pc->line = pl->line;
             return perr(pc, "plane %d passes through the transmitter", i + 1);
+        }
     }
     coil_matrix(s->gain, s->skew, f->G);
     coil_matrix(s->sensor_gain, s->sensor_skew, tmp);
