@@ -35,7 +35,7 @@ static void usage(FILE *f)
             "  --solver S       level-3 inverse solver (default: the blob's)\n"
             "  --max-steps N    level-3 step cap (default: the blob's)\n"
             "  -i FILE          read FILE instead of standard input\n"
-            "  -o FILE          write FILE atomically instead of standard output\n"
+            "  -o FILE          write FILE atomically instead of standard output (- = stdout)\n"
             "  -h, --help         this text\n"
             "\n"
             "Exit status: 0 success, 1 bad input data or I/O error, 2 usage error.\n");
