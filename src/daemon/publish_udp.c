@@ -210,16 +210,25 @@ void tcd_udppub_readable(tcd_udppub *pub, int64_t now_ns)
     }
 }
 
-/* Send one frame to one peer in as few datagrams of at most max_len as fit (multicast). */
+/* How many messages of variant v from the i-th on fit in cap bytes. */
+static int fitting(const tcd_batch *b, int v, int i, size_t cap)
+{
+    int k = 0;
+    while (i + k < b->n && tcd_batch_bytes(b, v, i, k + 1) <= cap)
+        k++;
+    return k;
+}
+
+/* Send one frame to one peer in as few Ethernet-sized datagrams as fit (multicast). */
 static uint64_t send_frame(int fd, const struct sockaddr_in *to, const tcd_batch *b, int v, uint32_t *seq)
 {
     uint8_t dgram[TCW_MAX_DGRAM];
     uint64_t lost = 0;
     int i = 0;
     while (i < b->n) {
-        int k = 0;
-        while (i + k < b->n && tcd_batch_bytes(b, v, i, k + 1) <= sizeof dgram)
-            k++;
+        const int k = fitting(b, v, i, sizeof dgram);
+        if (k == 0) /* cannot happen: one POSE is far below TCW_MAX_DGRAM */
+            break;
         size_t len = tcd_batch_copy(b, v, i, k, dgram, sizeof dgram, seq);
         if (sendto(fd, dgram, len, MSG_DONTWAIT, (const struct sockaddr *)to, sizeof *to) < 0)
             lost += (uint64_t)k;
@@ -256,9 +265,7 @@ void tcd_udppub_frame(tcd_udppub *pub, const tcd_batch *b, int64_t now_ns)
         const size_t cap = sub->max_dgram < sizeof pub->q[0].buf ? sub->max_dgram : sizeof pub->q[0].buf;
         int i = 0;
         while (i < b->n) {
-            int k = 0;
-            while (i + k < b->n && tcd_batch_bytes(b, v, i, k + 1) <= cap)
-                k++;
+            const int k = fitting(b, v, i, cap);
             if (k == 0) /* cannot happen: one POSE is far below TCW_MAX_DGRAM */
                 break;
             if (pub->nq == UDP_QUEUE)
