@@ -1,5 +1,6 @@
 /*
- * fuzz_csv — the CSV dialect parser (tc_csv_parse) on hostile files.
+ * fuzz_csv — the CSV dialect parser (tc_csv_parse, and tc_csv_parse_rows for input in
+ * pieces) on hostile files.
  *
  * On success every header name, cell and metadata string is a readable C string,
  * rows carry increasing source lines after the header, tc_csv_col finds each column,
@@ -58,6 +59,31 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         tc_quat q;
         if (tc_parse_quat_list(csv.meta[m].value, &q) == 0)
             FUZZ_CHECK(isfinite(q.w) && fabs(sqrt(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z) - 1.0) < 1e-9);
+    }
+    /* Streaming (tcal-apply): the same text in two pieces cut after a line end, the first
+     * through tc_csv_parse, the rest through tc_csv_parse_rows, gives the same rows. */
+    const char eol = tc_csv_eol(text, size);
+    size_t cut = size / 2;
+    while (cut > 0 && text[cut - 1] != eol)
+        cut--;
+    tc_csv a, b;
+    char e2[256];
+    if (cut > 0 && tc_csv_eol(text, cut) == eol && tc_csv_parse(text, cut, "fuzz.csv", &a, e2, sizeof e2) == 0) {
+        int line = 1;
+        for (size_t i = 0; i < cut; i++)
+            line += text[i] == eol;
+        int rc2 = tc_csv_parse_rows(text + cut, size - cut, "fuzz.csv", line, eol, &a, &b, e2, sizeof e2);
+        FUZZ_CHECK(rc2 == 0);
+        FUZZ_CHECK(a.ncols == csv.ncols && b.ncols == csv.ncols && a.nrows + b.nrows == csv.nrows);
+        for (int r = 0; r < csv.nrows; r++) {
+            const tc_csv *pc = r < a.nrows ? &a : &b;
+            const int pr = r < a.nrows ? r : r - a.nrows;
+            FUZZ_CHECK(pc->row_line[pr] == csv.row_line[r]);
+            for (int c = 0; c < csv.ncols; c++)
+                FUZZ_CHECK(strcmp(pc->cell[pr][c], csv.cell[r][c]) == 0);
+        }
+        tc_csv_fini(&b);
+        tc_csv_fini(&a);
     }
     tc_csv_fini(&csv);
     free(text);
