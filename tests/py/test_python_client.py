@@ -407,7 +407,11 @@ def test_listen_cli_csv_matches_tcal_listen(level3):
         header = py.stdout.readline()  # printed once connected: start the C client now
         c = subprocess.run([os.path.join(BIN, "tcal-listen"), "--unix", d.sock, "--csv", "--count",
                             "100", "--timeout", "10"], capture_output=True, text=True, timeout=15)
-        rest, err = py.communicate(timeout=15)
+        # Not communicate(): it reads the pipe's descriptor and would lose what readline()
+        # already buffered past the header (rows, when this process was slow to wake up).
+        rest = py.stdout.read()
+        err = py.stderr.read()
+        py.wait(timeout=15)
     finally:
         if py.poll() is None:
             py.kill()
