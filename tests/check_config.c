@@ -162,6 +162,9 @@ static const struct { const char *section, *key, *value; } bad_values[] = {
     {"device", "device", "flock:/dev/x,jump=-1"},
     {"device", "device", "fastrak:/dev/x,jump=far"},
     {"device", "device", "flock:/dev/x,fast=1"},
+    {"device", "device", "flock:/dev/x,low_latency=maybe"},
+    {"device", "device", "fastrak:/dev/x,low_latency"},
+    {"device", "device", "sim:clean,low_latency=no"},
     {"device", "watchdog", "0.05"},
     {"device", "watchdog", "61"},
     {"device", "watchdog", "two"},
@@ -309,6 +312,7 @@ START_TEST(test_device_spec_roundtrip)
 {
     static const char *const specs[] = {"flock:/dev/ttyS0,sensors=4,ert,hemisphere=+y,baud=38400",
                                         "fastrak:/dev/ttyUSB1,stations=2,baud=115200,jump=5,fast",
+                                        "fastrak:/dev/ttyUSB2,low_latency=no", "flock:/dev/ttyUSB3,low_latency=yes",
                                         "sim:high-warp,sensors=3,rate=120", "flock:/dev/x,range=72"};
     for (size_t i = 0; i < sizeof specs / sizeof specs[0]; i++) {
         tcd_device_spec a, b;
@@ -326,6 +330,8 @@ START_TEST(test_device_spec_roundtrip)
         ck_assert_double_eq(a.rate, b.rate);
         ck_assert_double_eq(a.jump, b.jump);
         ck_assert_int_eq(a.fast_startup, b.fast_startup);
+        ck_assert_int_eq(a.keep_latency, b.keep_latency);
+        ck_assert_int_eq(a.keep_latency, strstr(specs[i], "low_latency=no") != NULL);
     }
     tcd_device_spec d;
     ck_assert_int_eq(tcd_device_spec_parse("sim:clean", &d, err, sizeof err), 0);

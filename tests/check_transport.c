@@ -13,6 +13,8 @@
 #include <sys/wait.h>
 #include <termios.h>
 #include <unistd.h>
+#include <linux/serial.h>
+#include <sys/ioctl.h>
 
 #include "transport/serialport.h"
 #include "transport/transport.h"
@@ -296,6 +298,19 @@ static int serialport_child(void)
         fprintf(stderr, "child: flush_input did not discard\n");
         return 11;
     }
+    /* The shim's driver keeps a serial_struct: low latency is added to it, nothing lost. */
+    struct serial_struct ss;
+    if (tct_set_low_latency(p, 1, err, sizeof err) != TCT_OK || ioctl(tct_fd(p), TIOCGSERIAL, &ss) != 0 ||
+        !(ss.flags & ASYNC_LOW_LATENCY) || !(ss.flags & ASYNC_SKIP_TEST) || ss.baud_base != 3000000 ||
+        ss.type != 4) {
+        fprintf(stderr, "child: low latency on: flags %#x baud_base %d type %d\n", ss.flags, ss.baud_base, ss.type);
+        return 13;
+    }
+    if (tct_set_low_latency(p, 1, err, sizeof err) != TCT_OK || tct_set_low_latency(p, 0, err, sizeof err) != TCT_OK ||
+        ioctl(tct_fd(p), TIOCGSERIAL, &ss) != 0 || (ss.flags & ASYNC_LOW_LATENCY) || !(ss.flags & ASYNC_SKIP_TEST)) {
+        fprintf(stderr, "child: low latency off: flags %#x\n", ss.flags);
+        return 14;
+    }
     tct_close(p);
     r = tct_open(slave, 38400, TCT_KIND_SERIALPORT, &p, err, sizeof(err));
     if (r != TCT_OK) {
@@ -328,6 +343,82 @@ START_TEST(test_serialport_with_shim)
 }
 END_TEST
 
+/* A plain pty has no serial driver settings: unsupported, not an error; no latency timer. */
+START_TEST(test_low_latency_pty)
+{
+    const char *pre = getenv("LD_PRELOAD");
+    if (pre && strstr(pre, "ptyserial")) /* the shim plays a driver: the child test covers it */
+        return;
+    char slave[128], err[TCT_ERR_MAX];
+    int m = open_master(slave, sizeof(slave));
+    ck_assert_int_ge(m, 0);
+    tct_port *p = NULL;
+    ck_assert_int_eq(tct_open(slave, 38400, TCT_KIND_TTY, &p, err, sizeof(err)), TCT_OK);
+    ck_assert_int_eq(tct_set_low_latency(p, 1, err, sizeof err), TCT_UNSUPPORTED);
+    ck_assert_int_eq(tct_set_low_latency(NULL, 1, err, sizeof err), TCT_ERR_ARG);
+    ck_assert_int_eq(tct_latency_timer_ms(slave, NULL), -1);
+    ck_assert_str_eq(tct_strerror(TCT_UNSUPPORTED), "not supported by this port");
+    tct_close(p);
+    close(m);
+}
+END_TEST
+
+static void write_text(const char *path, const char *text)
+{
+    FILE *f = fopen(path, "w");
+    ck_assert_ptr_nonnull(f);
+    fputs(text, f);
+    ck_assert_int_eq(fclose(f), 0);
+}
+
+/* The sysfs file of an FTDI adapter, in a fake /sys: found through the device's real name
+ * (a /dev/serial/by-id symlink resolves to ttyUSB7), its text parsed strictly. */
+START_TEST(test_latency_timer_sysfs)
+{
+    char root[] = "/tmp/tcal-lat.XXXXXX";
+    ck_assert_ptr_nonnull(mkdtemp(root));
+    char p[512], dev[512], link[512];
+    const char *dirs[] = {"/class", "/class/tty", "/class/tty/ttyUSB7", "/class/tty/ttyUSB7/device", "/dev"};
+    for (size_t i = 0; i < sizeof dirs / sizeof dirs[0]; i++) {
+        snprintf(p, sizeof p, "%s%s", root, dirs[i]);
+        ck_assert_int_eq(mkdir(p, 0700), 0);
+    }
+    snprintf(dev, sizeof dev, "%s/dev/ttyUSB7", root);
+    write_text(dev, "");
+    snprintf(link, sizeof link, "%s/dev/usb-FTDI_FT232R-if00-port0", root);
+    ck_assert_int_eq(symlink("ttyUSB7", link), 0);
+    snprintf(p, sizeof p, "%s/class/tty/ttyUSB7/device/latency_timer", root);
+    write_text(p, "16\n");
+    ck_assert_int_eq(tct_latency_timer_ms(dev, root), 16);
+    ck_assert_int_eq(tct_latency_timer_ms(link, root), 16);
+    write_text(p, "1\n");
+    ck_assert_int_eq(tct_latency_timer_ms(link, root), 1);
+    write_text(p, "garbage\n");
+    ck_assert_int_eq(tct_latency_timer_ms(link, root), -1);
+    unlink(p);
+    ck_assert_int_eq(tct_latency_timer_ms(link, root), -1);
+    snprintf(p, sizeof p, "%s/dev/ttyUSB9", root);
+    ck_assert_int_eq(tct_latency_timer_ms(p, root), -1); /* no such device */
+
+    static const struct { const char *text; int want; } cases[] = {
+        {"16\n", 16}, {"1", 1}, {"0\n", 0}, {"255\n", 255}, {"256\n", -1}, {"99999999999\n", -1},
+        {"", -1}, {"\n", -1}, {"-1\n", -1}, {"16\n\n", -1}, {"16 \n", -1}, {" 16\n", -1}, {"1x", -1}};
+    for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++)
+        ck_assert_msg(tct_parse_latency_timer(cases[i].text, strlen(cases[i].text)) == cases[i].want, "'%s'",
+                      cases[i].text);
+    ck_assert_int_eq(tct_parse_latency_timer("16", 1), 1); /* only len bytes are read */
+    ck_assert_int_eq(tct_parse_latency_timer(NULL, 3), -1);
+
+    unlink(link);
+    unlink(dev);
+    const char *rm[] = {"/class/tty/ttyUSB7/device", "/class/tty/ttyUSB7", "/class/tty", "/class", "/dev", ""};
+    for (size_t i = 0; i < sizeof rm / sizeof rm[0]; i++) {
+        snprintf(p, sizeof p, "%s%s", root, rm[i]);
+        ck_assert_int_eq(rmdir(p), 0);
+    }
+}
+END_TEST
+
 static Suite *transport_suite(void)
 {
     Suite *s = suite_create("transport");
@@ -339,6 +430,8 @@ static Suite *transport_suite(void)
     tcase_add_test(tc, test_tty_adopt);
     tcase_add_test(tc, test_serialport_without_shim);
     tcase_add_test(tc, test_serialport_with_shim);
+    tcase_add_test(tc, test_low_latency_pty);
+    tcase_add_test(tc, test_latency_timer_sysfs);
     suite_add_tcase(s, tc);
     return s;
 }

@@ -350,6 +350,14 @@ static int spec_option(tcd_device_spec *dev, const char *opt, char *err, size_t 
         dev->rate = d;
         return 0;
     }
+    if (strcmp(key, "low_latency") == 0 && serial) {
+        if (val && (strcmp(val, "yes") == 0 || strcmp(val, "no") == 0)) {
+            dev->keep_latency = strcmp(val, "no") == 0;
+            return 0;
+        }
+        snprintf(err, errlen, "low_latency: expected yes or no, got '%s'", val ? val : "");
+        return -1;
+    }
     if (strcmp(key, "transport") == 0 && serial) {
         if (val && strcmp(val, "tty") == 0)
             dev->transport = TCD_TRANSPORT_TTY;
@@ -363,8 +371,8 @@ static int spec_option(tcd_device_spec *dev, const char *opt, char *err, size_t 
         }
         return 0;
     }
-    static const char *const expect[] = {"sensors, rate", "baud, sensors, ert, hemisphere, range, transport, jump, fast",
-                                         "baud, stations, transport, jump, fast"};
+    static const char *const expect[] = {"sensors, rate", "baud, sensors, ert, hemisphere, range, transport, jump, fast, low_latency",
+                                         "baud, stations, transport, jump, fast, low_latency"};
     snprintf(err, errlen, "unknown option '%s'; expected one of %s", key, expect[dev->kind]);
     return -1;
 }
@@ -453,7 +461,9 @@ void tcd_device_spec_format(const tcd_device_spec *dev, char *buf, size_t len)
     if (n > 0 && (size_t)n < len)
         n += snprintf(buf + n, len - (size_t)n, ",jump=%g", dev->jump);
     if (n > 0 && (size_t)n < len && dev->fast_startup)
-        snprintf(buf + n, len - (size_t)n, ",fast");
+        n += snprintf(buf + n, len - (size_t)n, ",fast");
+    if (n > 0 && (size_t)n < len && dev->keep_latency)
+        snprintf(buf + n, len - (size_t)n, ",low_latency=no");
 }
 
 /* ---- the key table ---------------------------------------------------------------- */

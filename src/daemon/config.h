@@ -38,6 +38,7 @@ typedef struct {
     double rate;              /* sim: poses per second per sensor */
     int transport;            /* enum tcd_transport_kind */
     int fast_startup;         /* serial: millisecond start-up waits (emulators, tests) */
+    int keep_latency;         /* serial: low_latency=no, leave the driver's latency mode as is */
     double jump;              /* serial: drop a record that moves farther than this (inches)
                                * from the sensor's previous one; 0 = off. The Flock and
                                * Fastrak have no checksum: this catches flipped high bits. */

@@ -31,6 +31,7 @@ struct tcd_devmgr {
     int busy_at_start;         /* the port was locked by someone else when we started */
     int failing;               /* in a failure episode: retries log at debug level only */
     unsigned attempts;         /* reopen attempts in this episode */
+    int logged_latency;        /* the latency outcome last logged, 0 = none yet */
 
     tcd_simdev *sim;
 
@@ -251,6 +252,30 @@ static void startup_step(tcd_devmgr *dm, int64_t now_ns, const uint8_t *rx, size
     }
 }
 
+/* A USB adapter's latency timer holds received bytes for up to 16 ms by default: ask the
+ * driver for low latency (low_latency=no leaves it), and say once what the port does. */
+static void set_latency(tcd_devmgr *dm)
+{
+    char why[TCT_ERR_MAX] = "";
+    int rc = dm->spec.keep_latency ? TCT_OK : tct_set_low_latency(dm->port, 1, why, sizeof why);
+    int timer = tct_latency_timer_ms(dm->spec.path, NULL);
+    int outcome = (rc + 100) * 1000 + timer + 2; /* > 0; log again only when it changes */
+    if (outcome == dm->logged_latency)
+        return;
+    dm->logged_latency = outcome;
+    if (rc == TCT_ERR_IO)
+        tcd_warn("%s: cannot set low-latency mode: %s", dm->spec.path, why);
+    else if (rc == TCT_UNSUPPORTED)
+        tcd_debug("%s: no low-latency mode on this port (a pty, or a driver without it)", dm->spec.path);
+    else if (!dm->spec.keep_latency)
+        tcd_info("%s: low-latency mode on", dm->spec.path);
+    if (timer > 1)
+        tcd_warn("%s: USB latency timer is %d ms: received bytes may wait that long%s", dm->spec.path, timer,
+                    dm->spec.keep_latency ? " (low_latency=no)" : "; write 1 to its sysfs latency_timer");
+    else if (timer >= 0)
+        tcd_info("%s: USB latency timer %d ms", dm->spec.path, timer);
+}
+
 static void open_port(tcd_devmgr *dm, int64_t now_ns)
 {
     char why[TCT_ERR_MAX];
@@ -278,6 +303,7 @@ static void open_port(tcd_devmgr *dm, int64_t now_ns)
     }
     dm->fd = tct_fd(dm->port);
     dm->no_rts = 0;
+    set_latency(dm);
     rc = dm->spec.kind == TCD_DEV_FLOCK ? tcd_flock_startup_init(&dm->fsm, &dm->fcfg, &dm->ftim)
                                              : tcd_fastrak_startup_init(&dm->ksm, &dm->kcfg, &dm->ktim);
     if (rc != TC_OK) {

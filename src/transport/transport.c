@@ -11,6 +11,7 @@
 #include <string.h>
 #include <sys/file.h>
 #include <sys/ioctl.h>
+#include <linux/serial.h> /* struct serial_struct, ASYNC_LOW_LATENCY */
 #include <sys/stat.h>
 #include <sys/sysmacros.h>
 #include <termios.h>
@@ -50,6 +51,7 @@ const char *tct_strerror(int status)
     case TCT_ERR_IO: return "I/O error";
     case TCT_ERR_CLOSED: return "port closed (hang-up)";
     case TCT_NO_MODEM: return "no modem control lines";
+    case TCT_UNSUPPORTED: return "not supported by this port";
     default: return "unknown transport error";
     }
 }
@@ -193,4 +195,77 @@ int tct_make_raw(int fd, int baud, char *err, size_t errlen)
         return TCT_ERR_OPEN;
     }
     return TCT_OK;
+}
+
+int tct_set_low_latency(tct_port *p, int on, char *err, size_t errlen)
+{
+    if (!p)
+        return TCT_ERR_ARG;
+    struct serial_struct ss;
+    memset(&ss, 0, sizeof ss);
+    int fd = tct_fd(p);
+    if (ioctl(fd, TIOCGSERIAL, &ss) != 0) {
+        if (errno == ENOTTY || errno == EINVAL || errno == ENOSYS)
+            return TCT_UNSUPPORTED;
+        if (err && errlen)
+            snprintf(err, errlen, "%s: TIOCGSERIAL: %s", p->path, strerror(errno));
+        return TCT_ERR_IO;
+    }
+    int has = (ss.flags & ASYNC_LOW_LATENCY) != 0;
+    if (has == (on != 0))
+        return TCT_OK;
+    if (on)
+        ss.flags |= ASYNC_LOW_LATENCY;
+    else
+        ss.flags &= ~ASYNC_LOW_LATENCY;
+    if (ioctl(fd, TIOCSSERIAL, &ss) != 0) {
+        if (errno == ENOTTY || errno == EINVAL || errno == ENOSYS)
+            return TCT_UNSUPPORTED;
+        if (err && errlen)
+            snprintf(err, errlen, "%s: TIOCSSERIAL (low latency %s): %s", p->path, on ? "on" : "off",
+                     strerror(errno));
+        return TCT_ERR_IO;
+    }
+    return TCT_OK;
+}
+
+int tct_parse_latency_timer(const char *text, size_t len)
+{
+    if (!text)
+        return -1;
+    size_t i = 0;
+    int v = 0;
+    while (i < len && text[i] >= '0' && text[i] <= '9') {
+        v = v * 10 + (text[i] - '0');
+        if (v > 255)
+            return -1;
+        i++;
+    }
+    if (i == 0)
+        return -1;
+    if (i < len && text[i] == '\n')
+        i++;
+    return i == len ? v : -1;
+}
+
+int tct_latency_timer_ms(const char *path, const char *sysroot)
+{
+    if (!path)
+        return -1;
+    char real[PATH_MAX];
+    if (!realpath(path, real))
+        return -1;
+    const char *base = strrchr(real, '/');
+    base = base ? base + 1 : real;
+    char file[PATH_MAX + 64];
+    int n = snprintf(file, sizeof file, "%s/class/tty/%s/device/latency_timer", sysroot ? sysroot : "/sys", base);
+    if (n < 0 || (size_t)n >= sizeof file)
+        return -1;
+    int fd = open(file, O_RDONLY | O_CLOEXEC | O_NOCTTY);
+    if (fd < 0)
+        return -1;
+    char buf[16];
+    ssize_t got = read(fd, buf, sizeof buf);
+    close(fd);
+    return got > 0 ? tct_parse_latency_timer(buf, (size_t)got) : -1;
 }

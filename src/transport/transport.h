@@ -28,7 +28,8 @@ enum tct_status {
     TCT_ERR_BUSY = -21,     /* another process holds the port */
     TCT_ERR_IO = -22,       /* read/write/ioctl failed */
     TCT_ERR_CLOSED = -23,   /* hang-up: the other end went away */
-    TCT_NO_MODEM = -24      /* no modem-control lines (pty): not an error, just no RTS */
+    TCT_NO_MODEM = -24,     /* no modem-control lines (pty): not an error, just no RTS */
+    TCT_UNSUPPORTED = -25   /* the driver has no such setting (pty, some adapters) */
 };
 
 #define TCT_ERR_MAX 256
@@ -80,6 +81,19 @@ static inline void tct_close(tct_port *p)
     if (p)
         p->ops->close(p);
 }
+
+/* Low-latency mode: ASYNC_LOW_LATENCY through TIOCGSERIAL/TIOCSSERIAL (a flag the tty's
+ * owner may set without privileges). FTDI USB adapters (ftdi_sio) then send what they have
+ * every 1 ms instead of waiting up to their default 16 ms latency timer — for a tracker,
+ * up to 15 ms less on every record. TCT_OK (the flag is now as asked), TCT_UNSUPPORTED, or
+ * TCT_ERR_IO with err saying why. */
+int tct_set_low_latency(tct_port *p, int on, char *err, size_t errlen);
+/* The ftdi_sio latency timer (ms) of the tty behind path, read from
+ * SYSROOT/class/tty/NAME/device/latency_timer (sysroot NULL = "/sys"); -1 when there is
+ * none (a pty, a driver without one) or its text is not a number 0..255. */
+int tct_latency_timer_ms(const char *path, const char *sysroot);
+/* The parser of that file's text: "16\n" -> 16; -1 for anything else. */
+int tct_parse_latency_timer(const char *text, size_t len);
 
 /* Shared by the implementations: termios speed for a baud rate (0 if unsupported),
  * the exclusive lock, and raw 8N1 settings on an open tty fd. */

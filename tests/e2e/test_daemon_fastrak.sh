@@ -33,4 +33,34 @@ wait_for_log "streaming again after" 10
 out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 20 --sensors 2 --max-jump 2.5) || fail "after replug: $out"
 echo "after unplug/replug: $out"
 stop_daemon
+
+# The same port through libserialport, the transport of real adapters (the test shim lets it
+# open a pty and plays a serial driver's TIOCGSERIAL/TIOCSSERIAL): the daemon asks for the
+# low-latency mode that takes an FTDI adapter's latency timer from 16 ms to 1 ms, and says so.
+SHIM=$BIN/../lib/libptyserial.so
+[ -f "$SHIM" ] || fail "test shim not built: $SHIM"
+asan=${ASAN_OPTIONS:+$ASAN_OPTIONS:}verify_asan_link_order=0
+PTS=$(readlink -f "$LINK") # libserialport looks the port up in sysfs by its own name
+: >"$WORK/daemon.log"
+LD_PRELOAD=$SHIM ASAN_OPTIONS=$asan start_daemon --device "fastrak:$PTS,stations=2,fast,transport=serialport" \
+    --unix "$SOCK" --udp none --log-level info
+wait_for_socket "$SOCK"
+wait_for_log "fastrak .*: streaming: streaming" 10
+grep -q "$PTS: low-latency mode on" "$WORK/daemon.log" || fail "no low-latency line: $(cat "$WORK/daemon.log")"
+out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 20 --sensors 2 --max-jump 2.5) || fail "through libserialport: $out"
+stop_daemon
+# low_latency=no leaves the driver alone; a pty on the tty transport has no such mode (a debug line).
+: >"$WORK/daemon.log"
+LD_PRELOAD=$SHIM ASAN_OPTIONS=$asan start_daemon \
+    --device "fastrak:$PTS,stations=2,fast,transport=serialport,low_latency=no" --unix "$SOCK" --udp none --log-level debug
+wait_for_socket "$SOCK"
+wait_for_log "fastrak .*: streaming: streaming" 10
+! grep -q "low-latency" "$WORK/daemon.log" || fail "low_latency=no still touched it: $(grep low-latency "$WORK/daemon.log")"
+stop_daemon
+: >"$WORK/daemon.log"
+start_daemon --device "fastrak:$LINK,stations=2,fast" --unix "$SOCK" --udp none --log-level debug
+wait_for_socket "$SOCK"
+wait_for_log "$LINK: no low-latency mode on this port" 5
+wait_for_log "fastrak .*: streaming: streaming" 10
+stop_daemon
 echo "PASS"

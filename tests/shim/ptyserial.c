@@ -6,7 +6,9 @@
  * for /dev/pts/N, and sp_open() reads the modem lines with TIOCMGET, which the
  * pty driver does not implement (ENOTTY). This shim fakes exactly those: a
  * sysfs link for pts devices and success for the modem-control ioctls on pty
- * slaves. Everything else goes to libc untouched. Never used by the daemon.
+ * slaves. It also plays a serial driver's TIOCGSERIAL/TIOCSSERIAL on pty slaves (one
+ * process-wide serial_struct, so a test can see what was set: tests/check_transport.c).
+ * Everything else goes to libc untouched. Never used by the daemon.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -19,6 +21,7 @@
 #include <sys/sysmacros.h>
 #include <sys/types.h>
 #include <termios.h>
+#include <linux/serial.h>
 #include <unistd.h>
 
 #define SYS_PTS "/sys/class/tty/pts/"
@@ -66,6 +69,15 @@ int ioctl(int fd, unsigned long request, ...)
         is_pty_slave(fd)) {
         if (request == TIOCMGET && arg)
             *(int *)arg = TIOCM_DTR | TIOCM_RTS | TIOCM_CTS | TIOCM_DSR | TIOCM_CAR;
+        return 0;
+    }
+    if ((request == TIOCGSERIAL || request == TIOCSSERIAL) && arg && is_pty_slave(fd)) {
+        /* a driver with some state to keep: the read-modify-write must preserve it */
+        static struct serial_struct fake = {.type = 4, .baud_base = 3000000, .flags = ASYNC_SKIP_TEST};
+        if (request == TIOCGSERIAL)
+            memcpy(arg, &fake, sizeof fake);
+        else
+            memcpy(&fake, arg, sizeof fake);
         return 0;
     }
     errno = saved;
