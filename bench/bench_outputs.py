@@ -12,6 +12,11 @@ the native client saw inside a client's window that the client did not get is a 
 The native stream's own losses are gaps in its frame counter.
 
     python3 bench/bench_outputs.py --bin build-outputs/bin [--seconds 60] [--sensors 4] [--rate 240]
+        [--calibration CAL.tcal] [--repeat N] [--interval MS]
+
+Without --calibration the daemon publishes raw poses (level 0); with a blob of the sim's
+scene (tcal-sim grid clean ... | tcal-build) it does its real work, level 3. --repeat N
+alternates the two configurations N times and compares the summed CPU.
 """
 import argparse
 import csv
@@ -281,31 +286,48 @@ def main():
     ap.add_argument("--calibration", help="calibration blob for both runs (default none: level 0)")
     ap.add_argument("--baseline-native-clients", type=int, default=1,
                     help="native clients in the first run (default 1; the second run always has 1)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run the pair of configurations this many times, alternating (the machine's "
+                         "noise is large against one pair); the figure is the ratio of the summed CPU")
     a = ap.parse_args()
+    if a.repeat < 1:
+        ap.error("--repeat must be at least 1")
+    pairs = []
     with tempfile.TemporaryDirectory() as tmp:
-        base = run(a.bin, a.seconds, a.sensors, a.rate, False, tmp, a.baseline_native_clients,
-                   calibration=a.calibration)
-        full = run(a.bin, a.seconds, a.sensors, a.rate, True, tmp, 1, a.clients.split(","), a.calibration,
-                   a.interval)
-    ratio = full["cpu_s"] / base["cpu_s"] if base["cpu_s"] > 0 else float("inf")
+        for _ in range(a.repeat):
+            base = run(a.bin, a.seconds, a.sensors, a.rate, False, tmp, a.baseline_native_clients,
+                       calibration=a.calibration)
+            full = run(a.bin, a.seconds, a.sensors, a.rate, True, tmp, 1, a.clients.split(","), a.calibration,
+                       a.interval)
+            pairs.append((base, full))
     print("trackcald sim:clean, %d sensors at %g Hz, %g s per configuration, calibration %s, "
-          "vrpn_tcp_interval = igtl_interval = %d ms" % (a.sensors, a.rate, a.seconds, a.calibration or "none",
-                                                          a.interval))
-    for r in (base, full):
-        print("  %-22s daemon CPU %6.2f s in %5.1f s = %5.2f %%   native poses %d, native lost %d" % (
-            "native + " + a.clients if r["outputs"] else "native only x%d" % a.baseline_native_clients, r["cpu_s"], r["wall_s"], r["cpu_pct"],
-            r["native_poses"], r["native_lost"]))
-        for name, c in r["clients"].items():
-            print("      %-9s poses %7d (distinct %d, matching native %d)  lost %d  over %.1f s" % (
-                name, c["poses"], c["distinct"], c["in_native"], c["lost"], c["window_s"]))
-    print("  CPU ratio (with outputs / native only): %.2f (target <= 1.5)" % ratio)
-    ok = ratio <= 1.5 and all(c["lost"] == 0 and c["in_native"] == c["distinct"] == c["poses"]
-                              for c in full["clients"].values()) and base["native_lost"] == 0 and \
-        full["native_lost"] == 0
+          "vrpn_tcp_interval = igtl_interval = %d ms, %d pair(s)" % (
+              a.sensors, a.rate, a.seconds, a.calibration or "none (level 0)", a.interval, a.repeat))
+    ok = True
+    for i, (base, full) in enumerate(pairs):
+        for r in (base, full):
+            print("  %d %-22s daemon CPU %6.2f s in %5.1f s = %5.2f %%   native poses %d, native lost %d" % (
+                i + 1, "native + " + a.clients if r["outputs"] else "native only x%d" % a.baseline_native_clients,
+                r["cpu_s"], r["wall_s"], r["cpu_pct"], r["native_poses"], r["native_lost"]))
+            for name, c in r["clients"].items():
+                print("        %-9s poses %7d (distinct %d, matching native %d)  lost %d  over %.1f s" % (
+                    name, c["poses"], c["distinct"], c["in_native"], c["lost"], c["window_s"]))
+        r1 = full["cpu_s"] / base["cpu_s"] if base["cpu_s"] > 0 else float("inf")
+        print("    pair %d ratio %.2f" % (i + 1, r1))
+        ok = ok and all(c["lost"] == 0 and c["in_native"] == c["distinct"] == c["poses"]
+                        for c in full["clients"].values()) and base["native_lost"] == 0 and full["native_lost"] == 0
+    sb = sum(b["cpu_s"] for b, _ in pairs)
+    sf = sum(f["cpu_s"] for _, f in pairs)
+    ratio = sf / sb if sb > 0 else float("inf")
+    each = sorted(f["cpu_s"] / b["cpu_s"] for b, f in pairs if b["cpu_s"] > 0)
+    print("  CPU ratio (with outputs / native only, summed over %d pair(s)): %.2f (target <= 1.5); "
+          "pairs %s" % (a.repeat, ratio, ", ".join("%.2f" % x for x in each)))
+    ok = ok and ratio <= 1.5
     print("  RESULT: %s" % ("PASS" if ok else "FAIL"))
     if a.json:
         with open(a.json, "w") as f:
-            json.dump({"native_only": base, "with_outputs": full, "cpu_ratio": ratio, "pass": ok}, f, indent=1)
+            json.dump({"pairs": [{"native_only": b, "with_outputs": f_} for b, f_ in pairs], "cpu_ratio": ratio,
+                       "pass": ok}, f, indent=1)
     return 0 if ok else 1
 
 
