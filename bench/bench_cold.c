@@ -1,7 +1,7 @@
 /* bench_cold — what a frame costs the daemon after it slept: tc_calib_apply on caches that
  * other work has emptied, against warm caches, and after re-applying the previous frame.
  *
- *   bench_cold --cal CAL.tcal [--sensors N] [--frames F] [--flush MIB] [--rate HZ]
+ *   bench_cold --cal CAL.tcal [--sensors N] [--frames F] [--flush MIB] [--rate HZ] [--level L]
  *
  * N sensors (default 4) move along slow closed paths through the calibration's grid, one
  * frame of N samples at a time (as a device frame arrives, default 240 Hz of path time).
@@ -100,7 +100,7 @@ typedef struct {
 int main(int argc, char **argv)
 {
     const char *cal_path = NULL;
-    int sensors = 4, frames = 3000, flush_mib = 32;
+    int sensors = 4, frames = 3000, flush_mib = 32, level = 3;
     double rate = 240;
     for (int i = 1; i < argc; i++) {
         if (strcmp(argv[i], "--cal") == 0 && i + 1 < argc)
@@ -113,14 +113,17 @@ int main(int argc, char **argv)
             flush_mib = atoi(argv[++i]);
         else if (strcmp(argv[i], "--rate") == 0 && i + 1 < argc)
             rate = atof(argv[++i]);
+        else if (strcmp(argv[i], "--level") == 0 && i + 1 < argc)
+            level = atoi(argv[++i]);
         else {
-            fprintf(stderr, "usage: bench_cold --cal CAL.tcal [--sensors N] [--frames F] [--flush MIB] [--rate HZ]\n");
+            fprintf(stderr, "usage: bench_cold --cal CAL.tcal [--sensors N] [--frames F] [--flush MIB] [--rate HZ] [--level L]\n");
             return 2;
         }
     }
     if (!cal_path || sensors < 1 || sensors > MAX_SENSORS || frames < 10 || frames > 10000000 || flush_mib < 1 ||
-        flush_mib > 4096 || !(rate >= 1 && rate <= 10000)) {
-        fprintf(stderr, "bench_cold: --cal needed; sensors 1..16, frames 10.., flush 1..4096 MiB, rate 1..10000\n");
+        flush_mib > 4096 || !(rate >= 1 && rate <= 10000) || level < 0 || level > 3) {
+        fprintf(stderr, "bench_cold: --cal needed; sensors 1..16, frames 10.., flush 1..4096 MiB, rate 1..10000, "
+                        "level 0..3\n");
         return 2;
     }
     tc_calib *cal;
@@ -135,6 +138,7 @@ int main(int argc, char **argv)
     tc_calib_grid_data(cal, &correct, &tracked, &gerr);
     tc_apply_options opt;
     tc_apply_options_default(cal, &opt);
+    opt.level = level;
 
     size_t words = (size_t)flush_mib * 1024 * 1024 / sizeof(uint64_t);
     uint64_t *buf = malloc(words * sizeof *buf);
@@ -150,7 +154,7 @@ int main(int argc, char **argv)
     static const variant variants[] = {{"warm", 0, 0}, {"cold", 1, 0}, {"cold+prewarm", 1, 1}};
     printf("bench_cold: %s, grid %dx%dx%d, %d sensors, %d frames at %g Hz of path time, level %d, flush %d MiB\n",
            cal_path, dim[0], dim[1], dim[2], sensors, frames, rate, opt.level, flush_mib);
-    printf("%-15s %10s %10s %10s %12s %18s\n", "variant", "median us", "p90 us", "mean us", "level-3 share",
+    printf("%-15s %10s %10s %10s %12s %18s\n", "variant", "median us", "p90 us", "mean us", "at level share",
            "prewarm median us");
     for (size_t v = 0; v < sizeof variants / sizeof variants[0]; v++) {
         tc_result last[MAX_SENSORS];
@@ -176,7 +180,7 @@ int main(int argc, char **argv)
                 sink++;
             for (int s = 0; s < sensors; s++) {
                 tc_calib_apply(cal, &opt, &in[s], &last[s]);
-                level3 += last[s].level == 3;
+                level3 += last[s].level == level;
             }
             ns[f] = now_ns() - t0;
             sum += ns[f];
