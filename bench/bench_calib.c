@@ -7,6 +7,7 @@
  * process: a smooth field warp, a local bump near a "metal" point, an orientation error
  * field and an unknown rigid offset. Timings are medians over R runs of N samples each,
  * after a warm-up run, single thread, CLOCK_MONOTONIC. */
+#include "bench_util.h"
 #include "core/tcmath.h"
 #include "io/calfile.h"
 #include "io/csv.h"
@@ -81,19 +82,6 @@ static tc_calib *synthetic(int l, int m, int n, double h, double scale)
     return cal;
 }
 
-static double now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e9 + ts.tv_nsec;
-}
-
-static int cmp_d(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
 static volatile double sink;
 
 /* Median ns per sample of tc_calib_apply over repeat runs. */
@@ -106,15 +94,15 @@ static double time_level(const tc_calib *cal, const tc_apply_options *ao, const 
     for (int i = 0; i < n; i++) /* warm-up */
         tc_calib_apply(cal, ao, &in[i], &r);
     for (int k = 0; k < repeat; k++) {
-        double t0 = now_ns(), acc = 0;
+        double t0 = bench_now_ns(), acc = 0;
         for (int i = 0; i < n; i++) {
             tc_calib_apply(cal, ao, &in[i], &r);
             acc += r.pose.p.x;
         }
-        runs[k] = (now_ns() - t0) / n;
+        runs[k] = (bench_now_ns() - t0) / n;
         sink = acc;
     }
-    qsort(runs, (size_t)repeat, sizeof runs[0], cmp_d);
+    qsort(runs, (size_t)repeat, sizeof runs[0], bench_cmp_double);
     return runs[repeat / 2];
 }
 

@@ -16,10 +16,12 @@
  *                   frame's time, and what the prewarm itself cost
  * Prints per-frame median, p90 and mean in µs. Single thread, CLOCK_MONOTONIC. */
 #define _GNU_SOURCE
+#include "bench_util.h"
 #include "io/calfile.h"
 #include "trackcal/calib.h"
 
 #include <fcntl.h>
+#include <getopt.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -29,19 +31,6 @@
 #include <unistd.h>
 
 #define MAX_SENSORS 16
-
-static double now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
-}
-
-static int cmp_d(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return x < y ? -1 : x > y;
-}
 
 /* The tracked (warped) grid at fractional index (u,v,w): trilinear in the vertices, so the
  * samples are where a sensor inside the measured volume would be reported. */
@@ -102,20 +91,23 @@ int main(int argc, char **argv)
     const char *cal_path = NULL;
     int sensors = 4, frames = 3000, flush_mib = 32, level = 3;
     double rate = 240;
-    for (int i = 1; i < argc; i++) {
-        if (strcmp(argv[i], "--cal") == 0 && i + 1 < argc)
-            cal_path = argv[++i];
-        else if (strcmp(argv[i], "--sensors") == 0 && i + 1 < argc)
-            sensors = atoi(argv[++i]);
-        else if (strcmp(argv[i], "--frames") == 0 && i + 1 < argc)
-            frames = atoi(argv[++i]);
-        else if (strcmp(argv[i], "--flush") == 0 && i + 1 < argc)
-            flush_mib = atoi(argv[++i]);
-        else if (strcmp(argv[i], "--rate") == 0 && i + 1 < argc)
-            rate = atof(argv[++i]);
-        else if (strcmp(argv[i], "--level") == 0 && i + 1 < argc)
-            level = atoi(argv[++i]);
-        else {
+    static const struct option longopts[] = {{"cal", required_argument, NULL, 'c'},
+                                             {"sensors", required_argument, NULL, 's'},
+                                             {"frames", required_argument, NULL, 'f'},
+                                             {"flush", required_argument, NULL, 'm'},
+                                             {"rate", required_argument, NULL, 'r'},
+                                             {"level", required_argument, NULL, 'l'},
+                                             {NULL, 0, NULL, 0}};
+    int ch;
+    while ((ch = getopt_long(argc, argv, "", longopts, NULL)) != -1) {
+        switch (ch) {
+        case 'c': cal_path = optarg; break;
+        case 's': sensors = atoi(optarg); break;
+        case 'f': frames = atoi(optarg); break;
+        case 'm': flush_mib = atoi(optarg); break;
+        case 'r': rate = atof(optarg); break;
+        case 'l': level = atoi(optarg); break;
+        default:
             fprintf(stderr, "usage: bench_cold --cal CAL.tcal [--sensors N] [--frames F] [--flush MIB] [--rate HZ] [--level L]\n");
             return 2;
         }
@@ -169,28 +161,28 @@ int main(int argc, char **argv)
             if (variants[v].cold)
                 flush_caches(buf, words);
             if (variants[v].prewarm) {
-                double tw = now_ns();
+                double tw = bench_now_ns();
                 for (int s = 0; f > 0 && s < sensors; s++)
                     tc_calib_apply(cal, &opt, &prev[s], &last[s]);
-                pw[f] = now_ns() - tw;
+                pw[f] = bench_now_ns() - tw;
             }
             char byte;
-            double t0 = now_ns();
+            double t0 = bench_now_ns();
             if (read(pfd[0], &byte, 1) > 0) /* never: the pipe stays empty */
                 sink++;
             for (int s = 0; s < sensors; s++) {
                 tc_calib_apply(cal, &opt, &in[s], &last[s]);
                 level3 += last[s].level == level;
             }
-            ns[f] = now_ns() - t0;
+            ns[f] = bench_now_ns() - t0;
             sum += ns[f];
             memcpy(prev, in, sizeof prev);
         }
-        qsort(ns, (size_t)frames, sizeof *ns, cmp_d);
+        qsort(ns, (size_t)frames, sizeof *ns, bench_cmp_double);
         printf("%-15s %10.2f %10.2f %10.2f %11.1f%%", variants[v].name, ns[frames / 2] / 1e3,
                ns[(size_t)(frames * 0.9)] / 1e3, sum / frames / 1e3, 100.0 * level3 / ((double)frames * sensors));
         if (variants[v].prewarm) {
-            qsort(pw + 1, (size_t)frames - 1, sizeof *pw, cmp_d);
+            qsort(pw + 1, (size_t)frames - 1, sizeof *pw, bench_cmp_double);
             printf(" %18.2f", pw[1 + (frames - 1) / 2] / 1e3);
         }
         printf("\n");

@@ -7,6 +7,7 @@
  * and 16 moving sensors taking turns (what a device frame of 16 birds delivers).
  *
  * usage: bench_level2 [samples [runs]]   (defaults 1000000 and 7; median of the runs) */
+#include "bench_util.h"
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -24,21 +25,8 @@ static double rnd(void)
     return (double)((z ^ (z >> 31)) >> 11) * 0x1.0p-53;
 }
 
-/* CPU time of this thread: the machine is shared, and time spent descheduled is not ours.
- * (Caches are still shared with whatever else runs.) */
-static double now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-    return ts.tv_sec * 1e9 + ts.tv_nsec;
-}
-
-static int cmp_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return x < y ? -1 : x > y;
-}
-
+/* Timed in CPU time of this thread (bench_cpu_ns). Caches are still shared with whatever
+ * else runs. */
 typedef struct {
     int dim[3];
     tc_vec3 *tracked, *err;
@@ -174,7 +162,7 @@ static double time_lookups(const tc_tetmesh *a, const tc_tetmesh *b, const tc_ve
     if (!t)
         return -1;
     for (int r = -1; r < runs; r++) { /* r = -1 is the warm-up */
-        double acc = 0, t0 = now_ns();
+        double acc = 0, t0 = bench_cpu_ns();
         missed = 0;
         for (int i = 0; i < n; i++) {
             tc_vec3 dp;
@@ -191,12 +179,12 @@ static double time_lookups(const tc_tetmesh *a, const tc_tetmesh *b, const tc_ve
             }
             acc += dp.x + dq.x;
         }
-        double dt = now_ns() - t0;
+        double dt = bench_cpu_ns() - t0;
         sink += acc;
         if (r >= 0)
             t[r] = dt / n;
     }
-    qsort(t, (size_t)runs, sizeof *t, cmp_double);
+    qsort(t, (size_t)runs, sizeof *t, bench_cmp_double);
     double med = t[runs / 2];
     *out_best = t[0];
     free(t);
@@ -218,9 +206,9 @@ static int bench_grid(int l, int m, int n, int nsamples, int runs, bench_result 
     tc_tetmesh ma, mb;
     if (grid_make(&g, l, m, n, 4.1) != 0)
         return -1;
-    double t0 = now_ns();
+    double t0 = bench_cpu_ns();
     int rca = tc_tetmesh_build(g.dim, g.tracked, g.err, g.qerr, 0, 1, 1.0, &ma);
-    double build_ms = (now_ns() - t0) / 1e6;
+    double build_ms = (bench_cpu_ns() - t0) / 1e6;
     if (rca != TC_OK || tc_tetmesh_build(g.dim, g.tracked, g.err, g.qerr, 1, 1, 1.0, &mb) != TC_OK) {
         fprintf(stderr, "bench_level2: mesh build failed\n");
         return -1;

@@ -12,6 +12,7 @@
  * axis (d = --perturb, default 0.05 cell: typical of level 2's error). Each timed loop runs
  * one untimed warm-up chunk first; times are medians over 10 chunks (the machine may be
  * shared). Single thread, CLOCK_MONOTONIC. */
+#include "bench_util.h"
 #include "core/inverse.h"
 #include "core/tcmath.h"
 
@@ -98,12 +99,6 @@ typedef int (*solver_fn)(const tc_tricubic *, tc_vec3, const double[3], const tc
 
 #define CHUNKS 10
 
-static int cmp_double(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
 /* Median over CHUNKS equal chunks of the per-sample time of loop(i0, i1): robust against
  * the bursts of other work on a shared machine. One untimed warm-up chunk first. */
 typedef struct bench bench;
@@ -119,7 +114,7 @@ static double time_median(bench *b, loop_fn loop, int n, double *out_best)
         loop(b, c * len, (c + 1) * len);
         t[c] = (now() - t0) * 1e6 / len;
     }
-    qsort(t, CHUNKS, sizeof t[0], cmp_double);
+    qsort(t, CHUNKS, sizeof t[0], bench_cmp_double);
     if (out_best)
         *out_best = t[0];
     return 0.5 * (t[CHUNKS / 2 - 1] + t[CHUNKS / 2]);

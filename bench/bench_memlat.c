@@ -6,17 +6,11 @@
  *
  * usage: bench_memlat [max_MiB [loads]]   (defaults 128 and 2000000)
  * Prints ns per load for 0.25 MiB .. max_MiB, doubling. */
+#include "bench_util.h"
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
-
-static double now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e9 + ts.tv_nsec;
-}
 
 int main(int argc, char **argv)
 {
@@ -49,10 +43,10 @@ int main(int argc, char **argv)
         size_t p = 0;
         for (long k = 0; k < loads / 4; k++) /* warm-up */
             p = line[p];
-        double t0 = now_ns();
+        double t0 = bench_now_ns();
         for (long k = 0; k < loads; k++)
             p = line[p];
-        double dt = now_ns() - t0;
+        double dt = bench_now_ns() - t0;
         printf("%8.2f MiB   %6.1f%s\n", mib, dt / loads, p == (size_t)-1 ? "!" : "");
         free(line);
         free(perm);

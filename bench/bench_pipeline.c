@@ -10,6 +10,7 @@
  * are encoded as Flock POSITION/QUATERNION group records (untimed), then each step runs over
  * all of them R times; the figure is the median run, in ns per record / sample / message.
  * Single thread, CLOCK_MONOTONIC. */
+#include "bench_util.h"
 #include "devices/flock.h"
 #include "io/calfile.h"
 #include "trackcal/calib.h"
@@ -20,22 +21,9 @@
 #include <string.h>
 #include <time.h>
 
-static double now_ns(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
-}
-
-static int cmp_d(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return x < y ? -1 : x > y;
-}
-
 static double median(double *v, int n)
 {
-    qsort(v, (size_t)n, sizeof *v, cmp_d);
+    qsort(v, (size_t)n, sizeof *v, bench_cmp_double);
     return v[n / 2];
 }
 
@@ -161,13 +149,13 @@ int main(int argc, char **argv)
     for (int r = 0; r < repeat; r++) {
         tcd_flock_lexer_init(&lx, &fc);
         nrec = 0;
-        double t0 = now_ns();
+        double t0 = bench_now_ns();
         for (size_t off = 0; off < len; off += rl * (size_t)birds) {
             size_t got = 0;
             tcd_flock_feed(&lx, stream + off, rl * (size_t)birds, recs + nrec, n - nrec, &got);
             nrec += got;
         }
-        t[r] = (now_ns() - t0) / (double)n;
+        t[r] = (bench_now_ns() - t0) / (double)n;
     }
     if (nrec != n) {
         fprintf(stderr, "bench_pipeline: lexer returned %zu of %zu records\n", nrec, n);
@@ -180,10 +168,10 @@ int main(int argc, char **argv)
     opt.level = level;
     size_t conv_fail = 0;
     for (int r = 0; r < repeat; r++) {
-        double t0 = now_ns();
+        double t0 = bench_now_ns();
         for (size_t i = 0; i < n; i++)
             tc_calib_apply(cal, &opt, &recs[i].pose, &res[i]);
-        t[r] = (now_ns() - t0) / (double)n;
+        t[r] = (bench_now_ns() - t0) / (double)n;
     }
     for (size_t i = 0; i < n; i++)
         conv_fail += (res[i].flags & TC_FLAG_NOT_CONVERGED) != 0;
@@ -192,7 +180,7 @@ int main(int argc, char **argv)
     uint8_t buf[TCW_HEADER_LEN + TCW_POSE_RAW_LEN];
     size_t bytes = 0;
     for (int r = 0; r < repeat; r++) {
-        double t0 = now_ns();
+        double t0 = bench_now_ns();
         for (size_t i = 0; i < n; i++) {
             tcw_msg m;
             tcw_msg_init(&m, TCW_POSE, 0);
@@ -201,7 +189,7 @@ int main(int argc, char **argv)
             if (tcw_encode(&m, buf, sizeof buf, &w) == TCW_OK)
                 bytes += w;
         }
-        t[r] = (now_ns() - t0) / (double)n;
+        t[r] = (bench_now_ns() - t0) / (double)n;
     }
     double enc = median(t, repeat);
 
