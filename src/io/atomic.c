@@ -27,10 +27,42 @@ static int write_all(int fd, const char *path, const void *buf, size_t len, char
     return 0;
 }
 
+/* /dev/stdout, /dev/stderr, /dev/fd/N, /proc/self/fd/N: the descriptor this process
+ * already has (N), or -1. Reopening the path instead would lose its offset and O_APPEND
+ * ("tcal-apply -o /dev/stdout >> log.csv" would overwrite the log). */
+static int named_fd(const char *path)
+{
+    if (strcmp(path, "/dev/stdout") == 0)
+        return 1;
+    if (strcmp(path, "/dev/stderr") == 0)
+        return 2;
+    const char *num = strncmp(path, "/dev/fd/", 8) == 0           ? path + 8
+                      : strncmp(path, "/proc/self/fd/", 14) == 0 ? path + 14
+                                                                 : NULL;
+    if (!num || *num < '0' || *num > '9')
+        return -1;
+    long v = 0;
+    for (; *num >= '0' && *num <= '9'; num++)
+        if ((v = v * 10 + (*num - '0')) > 1000000)
+            return -1;
+    return *num ? -1 : (int)v;
+}
+
 int tc_atomic_open(tc_atomic_file *f, const char *path, char *err, size_t errlen)
 {
     memset(f, 0, sizeof *f);
     f->fd = -1;
+    int nfd = named_fd(path);
+    if (nfd >= 0) {
+        f->fd = fcntl(nfd, F_DUPFD_CLOEXEC, 3);
+        if (f->fd < 0) {
+            snprintf(err, errlen, "%s: %s", path, strerror(errno));
+            return -1;
+        }
+        f->through = 1;
+        f->path = strdup(path);
+        return 0;
+    }
     struct stat st;
     if (stat(path, &st) == 0 && !S_ISREG(st.st_mode)) {
         if (S_ISDIR(st.st_mode)) {
@@ -48,8 +80,8 @@ int tc_atomic_open(tc_atomic_file *f, const char *path, char *err, size_t errlen
         f->path = strdup(path); /* for messages; NULL only without memory */
         return 0;
     }
-    /* A symlink (also /dev/stdout -> /proc/self/fd/1 when stdout is a file): replace the file
-     * it points at and keep the link; renaming over the link would replace the link itself. */
+    /* A symlink: replace the file it points at and keep the link; renaming over the link
+     * would replace the link itself. */
     struct stat lst;
     char *real = NULL;
     if (lstat(path, &lst) == 0 && S_ISLNK(lst.st_mode))
@@ -61,6 +93,8 @@ int tc_atomic_open(tc_atomic_file *f, const char *path, char *err, size_t errlen
     f->path = real ? real : strdup(path);
     if (!f->tmp || !f->path) {
         snprintf(err, errlen, "%s: out of memory", path);
+        free(f->tmp); /* nothing created yet: nothing to unlink */
+        f->tmp = NULL;
         tc_atomic_abort(f);
         return -1;
     }

@@ -11,6 +11,7 @@
 #include <errno.h>
 #include <getopt.h>
 #include <math.h>
+#include <limits.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -58,15 +59,42 @@ static void put_field(FILE *f, const char *s)
 }
 
 /* The temporary file of -o while it is written: a signal that ends the run removes it. */
-static const char *volatile g_tmp_path;
+/* The temporary output file, for the signal handler: a copy, valid while g_tmp_set. The
+ * signals are blocked whenever the two change or the file is created, renamed or removed. */
+static char g_tmp_path[PATH_MAX + 16];
+static volatile sig_atomic_t g_tmp_set;
+static const int fatal_sigs[] = {SIGINT, SIGTERM, SIGHUP};
 
 static void on_fatal_signal(int sig)
 {
-    const char *p = g_tmp_path;
-    if (p)
-        unlink(p); /* async-signal-safe */
+    if (g_tmp_set)
+        unlink(g_tmp_path); /* async-signal-safe */
     signal(sig, SIG_DFL);
     raise(sig);
+}
+
+static void block_fatal(int how)
+{
+    sigset_t set;
+    sigemptyset(&set);
+    for (size_t i = 0; i < sizeof fatal_sigs / sizeof fatal_sigs[0]; i++)
+        sigaddset(&set, fatal_sigs[i]);
+    sigprocmask(how, &set, NULL);
+}
+
+/* Remove the temporary file if a signal ends the run; a signal the caller ignores (nohup,
+ * a background job) stays ignored. */
+static void catch_fatal(void)
+{
+    for (size_t i = 0; i < sizeof fatal_sigs / sizeof fatal_sigs[0]; i++) {
+        struct sigaction old, sa;
+        if (sigaction(fatal_sigs[i], NULL, &old) == 0 && old.sa_handler == SIG_IGN)
+            continue;
+        memset(&sa, 0, sizeof sa);
+        sa.sa_handler = on_fatal_signal;
+        sigemptyset(&sa.sa_mask);
+        sigaction(fatal_sigs[i], &sa, NULL);
+    }
 }
 
 /* Pieces of at most this many bytes of whole lines are parsed and corrected at a time. */
@@ -245,20 +273,19 @@ int main(int argc, char **argv)
     if (out_path && strcmp(out_path, "-") == 0)
         out_path = NULL; /* -o - is standard output, as -i - is standard input */
     if (out_path) {
-        const int sigs[] = {SIGINT, SIGTERM, SIGHUP};
-        for (size_t i = 0; i < sizeof sigs / sizeof sigs[0]; i++) {
-            struct sigaction sa;
-            memset(&sa, 0, sizeof sa);
-            sa.sa_handler = on_fatal_signal;
-            sigemptyset(&sa.sa_mask);
-            sigaction(sigs[i], &sa, NULL);
+        catch_fatal();
+        block_fatal(SIG_BLOCK); /* until the handler knows the temporary file's name */
+        int orc = tc_atomic_open(&af, out_path, err, sizeof err);
+        if (orc == 0 && af.tmp && strlen(af.tmp) < sizeof g_tmp_path) {
+            memcpy(g_tmp_path, af.tmp, strlen(af.tmp) + 1);
+            g_tmp_set = 1;
         }
-        if (tc_atomic_open(&af, out_path, err, sizeof err) != 0) {
+        block_fatal(SIG_UNBLOCK);
+        if (orc != 0) {
             fprintf(stderr, "tcal-apply: %s\n", err);
             goto out;
         }
         af_open = 1;
-        g_tmp_path = af.tmp;
     }
 
     /* The input is read and corrected in pieces of whole lines (at most CHUNK_MAX bytes), so
@@ -340,8 +367,11 @@ int main(int argc, char **argv)
     }
     if (af_open) {
         af_open = 0;
-        g_tmp_path = NULL; /* renamed into place, or removed by commit on failure */
-        if (tc_atomic_commit(&af, err, sizeof err) != 0) {
+        block_fatal(SIG_BLOCK); /* a signal now waits until the file is in place (or removed) */
+        int crc = tc_atomic_commit(&af, err, sizeof err);
+        g_tmp_set = 0;
+        block_fatal(SIG_UNBLOCK);
+        if (crc != 0) {
             fprintf(stderr, "tcal-apply: %s\n", err);
             goto out;
         }
@@ -351,9 +381,12 @@ int main(int argc, char **argv)
     }
     rc = 0;
 out:
-    g_tmp_path = NULL;
-    if (af_open)
+    if (af_open) {
+        block_fatal(SIG_BLOCK);
         tc_atomic_abort(&af); /* a regular -o file is left as it was */
+        g_tmp_set = 0;
+        block_fatal(SIG_UNBLOCK);
+    }
     if (in && in != stdin)
         fclose(in);
     free(buf);

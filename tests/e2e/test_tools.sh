@@ -263,13 +263,21 @@ time.sleep(0.4)
 p.send_signal(signal.SIGINT)
 assert p.wait() == -signal.SIGINT, "tcal-apply did not die of SIGINT"
 assert not [n for n in os.listdir(t) if n.startswith("sig.out")], "SIGINT left %s" % os.listdir(t)
+# a signal the caller ignores (nohup, a background job) stays ignored: the run completes
+p = subprocess.Popen([apply_, os.path.join(t, "cal.tcal"), "-i", os.path.join(t, "big.csv"), "-o",
+                      os.path.join(t, "hup.out")], preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN))
+time.sleep(0.4)
+p.send_signal(signal.SIGHUP)
+assert p.wait() == 0, "tcal-apply with SIGHUP ignored exited %d" % p.returncode
+assert open(os.path.join(t, "hup.out")).read() == want, "ignored SIGHUP: output incomplete"
+os.unlink(os.path.join(t, "hup.out"))
 print("ok: streaming: %.1f MB in, peak RSS %.0f MB" % (size / 1e6, rss_mb))
 PY
 rm -f "$T/big.csv" "$T/big.out" "$T/bad.csv"
 ok streaming
 
 # -o through a symlink replaces the file it points at and keeps the link; -o /dev/stdout with
-# stdout redirected to a file fills that file; -o - is standard output.
+# stdout redirected to a file fills that file (and appends with >>); -o - is standard output.
 echo old >"$T/target.csv"
 ln -s target.csv "$T/link.csv"
 "$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o "$T/link.csv" || fail "-o through a symlink"
@@ -277,6 +285,14 @@ ln -s target.csv "$T/link.csv"
 cmp -s "$T/target.csv" "$T/small.out" || fail "-o through a symlink: the target does not hold the output"
 "$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o /dev/stdout >"$T/redir.csv" || fail "-o /dev/stdout"
 cmp -s "$T/redir.csv" "$T/small.out" || fail "-o /dev/stdout into a redirected file"
+# /dev/stdout and /dev/fd/N are the descriptors themselves: ">>" appends, nothing is replaced.
+echo "# kept" >"$T/log.csv"
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o /dev/stdout >>"$T/log.csv" || fail "-o /dev/stdout >>"
+{ echo "# kept"; cat "$T/small.out"; } | cmp -s - "$T/log.csv" || fail "-o /dev/stdout >> did not append"
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o /dev/fd/7 7>>"$T/log.csv" || fail "-o /dev/fd/7"
+{ echo "# kept"; cat "$T/small.out" "$T/small.out"; } | cmp -s - "$T/log.csv" || fail "-o /dev/fd/7 did not append"
+"$BIN/tcal-apply" "$T/cal.tcal" -i "$T/samples.csv" -o /dev/fd/9 2>"$T/err" && fail "-o to a closed descriptor"
+grep -q "/dev/fd/9: Bad file descriptor" "$T/err" || fail "closed descriptor: $(cat "$T/err")"
 (cd "$T" && "$BIN/tcal-apply" cal.tcal -i samples.csv -o - >"$T/dash.csv") || fail "-o -"
 cmp -s "$T/dash.csv" "$T/small.out" && [ ! -e "$T/-" ] || fail "-o - is not standard output"
 ok output-targets
