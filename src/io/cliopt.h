@@ -5,7 +5,9 @@
 #define TC_CLIOPT_H
 
 #include <getopt.h>
+#include <signal.h>
 #include <stdio.h>
+#include <string.h>
 
 /* After getopt_long returned c with longindex li (-1 when a short option matched): 1 and a
  * message "PROG: --name: empty value" if the option's value is empty, else 0. */
@@ -18,6 +20,19 @@ static inline int tc_cli_empty_value(const char *prog, int c, const struct optio
     else
         fprintf(stderr, "%s: -%c: empty value\n", prog, c);
     return 1;
+}
+
+/* Install handler for sig, unless the caller ignores sig (nohup; a background job of a
+ * script, which the shell starts with SIGINT ignored): that choice is the caller's. */
+static inline void tc_cli_catch_signal(int sig, void (*handler)(int))
+{
+    struct sigaction old, sa;
+    if (sigaction(sig, NULL, &old) == 0 && old.sa_handler == SIG_IGN)
+        return;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = handler;
+    sigemptyset(&sa.sa_mask);
+    sigaction(sig, &sa, NULL);
 }
 
 #endif

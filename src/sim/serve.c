@@ -6,10 +6,10 @@
  * master. The emulator keeps its own fd on the slave open so a host closing and
  * reopening the port never hangs up the master. */
 #define _GNU_SOURCE
-#include "io/cliopt.h"
 #include "sim/serve.h"
 
 #include "core/tcmath.h"
+#include "io/cliopt.h"
 #include "physics/scene.h"
 #include "sim/control.h"
 #include "sim/devemu.h"
@@ -782,13 +782,9 @@ static int run(server *sv)
         fprintf(stderr, "tcal-sim serve: pipe: %s\n", strerror(errno));
         return 1;
     }
-    struct sigaction sa;
-    memset(&sa, 0, sizeof sa);
-    sa.sa_handler = on_signal;
-    sigemptyset(&sa.sa_mask);
-    sigaction(SIGTERM, &sa, NULL);
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGHUP, &sa, NULL);
+    tc_cli_catch_signal(SIGTERM, on_signal);
+    tc_cli_catch_signal(SIGINT, on_signal);
+    tc_cli_catch_signal(SIGHUP, on_signal);
     signal(SIGPIPE, SIG_IGN);
 
     while (!stop_signal && !sv->quit) {

@@ -1492,11 +1492,8 @@ int main(int argc, char **argv)
     if (!isatty(STDIN_FILENO) || !isatty(STDOUT_FILENO))
         s.batch = 1;
     s.out_mode = s.batch ? OUT_MACHINE : OUT_HUMAN;
-    struct sigaction sa;
-    memset(&sa, 0, sizeof sa);
-    sa.sa_handler = on_signal;
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
+    tc_cli_catch_signal(SIGINT, on_signal);
+    tc_cli_catch_signal(SIGTERM, on_signal);
     signal(SIGPIPE, SIG_IGN);
     int rc;
     if (is_grid) {

@@ -82,19 +82,11 @@ static void block_fatal(int how)
     sigprocmask(how, &set, NULL);
 }
 
-/* Remove the temporary file if a signal ends the run; a signal the caller ignores (nohup,
- * a background job) stays ignored. */
+/* Remove the temporary file if a signal ends the run. */
 static void catch_fatal(void)
 {
-    for (size_t i = 0; i < sizeof fatal_sigs / sizeof fatal_sigs[0]; i++) {
-        struct sigaction old, sa;
-        if (sigaction(fatal_sigs[i], NULL, &old) == 0 && old.sa_handler == SIG_IGN)
-            continue;
-        memset(&sa, 0, sizeof sa);
-        sa.sa_handler = on_fatal_signal;
-        sigemptyset(&sa.sa_mask);
-        sigaction(fatal_sigs[i], &sa, NULL);
-    }
+    for (size_t i = 0; i < sizeof fatal_sigs / sizeof fatal_sigs[0]; i++)
+        tc_cli_catch_signal(fatal_sigs[i], on_fatal_signal);
 }
 
 /* Pieces of at most this many bytes of whole lines are parsed and corrected at a time. */

@@ -332,11 +332,8 @@ int main(int argc, char **argv)
         return EXIT_FAIL;
     }
 
-    struct sigaction sa;
-    memset(&sa, 0, sizeof sa);
-    sa.sa_handler = on_signal;
-    sigaction(SIGINT, &sa, NULL);
-    sigaction(SIGTERM, &sa, NULL);
+    tc_cli_catch_signal(SIGINT, on_signal);
+    tc_cli_catch_signal(SIGTERM, on_signal);
     setvbuf(stdout, NULL, _IOLBF, 0);
 
     int control = reload || set_level >= 0;
