@@ -604,6 +604,44 @@ START_TEST(unix_stream_session)
 }
 END_TEST
 
+/* A daemon that stops reading: a request waits up to a second for room, then fails with
+ * errno ETIMEDOUT, nothing half sent (the fake daemon then reads whole messages only). */
+START_TEST(unix_send_timeout)
+{
+    int lfd = fake_unix_listen();
+    tcc *cl = NULL;
+    ck_assert_int_eq(tcc_open_unix(g_path, &cl), 0);
+    int sfd = accept_within(lfd, 1000);
+    ck_assert_int_ge(sfd, 0);
+    int small = 1; /* the kernel rounds it up to its minimum */
+    ck_assert_int_eq(setsockopt(tcc_fd(cl), SOL_SOCKET, SO_SNDBUF, &small, sizeof small), 0);
+    tcw_msg c;
+    tcw_msg_init(&c, TCW_SET_LEVEL, 0);
+    c.u.set_level.level = 2;
+    int rc = 0, sent = 0;
+    int64_t t0 = 0;
+    while (sent < 10000) {
+        t0 = now_ms();
+        rc = tcc_send_control(cl, &c, NULL);
+        if (rc != 0)
+            break;
+        sent++;
+    }
+    int64_t waited = now_ms() - t0;
+    ck_assert_msg(rc == TCC_ERR_SYS && errno == ETIMEDOUT, "rc %d errno %d after %d requests", rc, errno, sent);
+    ck_assert_msg(waited >= 900 && waited < 3000, "gave up after %lld ms", (long long)waited);
+    /* every request that was sent arrives whole */
+    for (int i = 0; i < sent; i++) {
+        tcw_msg r;
+        stream_recv(sfd, &r, 1000);
+        ck_assert_uint_eq(r.type, TCW_SET_LEVEL);
+    }
+    tcc_close(cl);
+    close(sfd);
+    fake_unix_cleanup(lfd);
+}
+END_TEST
+
 /* ---- the real tcal-listen against the fake daemon ---- */
 
 static pid_t spawn_listen(char *const argv[], int *out_fd)
@@ -885,6 +923,7 @@ static Suite *client_suite(void)
     tcase_add_test(tc, udp_garbage_and_gaps);
     tcase_add_test(tc, multicast_member);
     tcase_add_test(tc, unix_stream_session);
+    tcase_add_test(tc, unix_send_timeout);
     tcase_add_test(tc, tcal_listen_unix_csv);
     tcase_add_test(tc, tcal_listen_udp_raw_csv);
     tcase_add_test(tc, tcal_listen_status_and_timeout);

@@ -27,7 +27,8 @@ enum {
     TCC_ERR_SYS = -21,     /* a system call failed; see errno */
     TCC_ERR_RESOLVE = -22, /* host name did not resolve */
     TCC_ERR_CLOSED = -23,  /* the daemon closed the stream */
-    TCC_ERR_PROTO = -24,   /* the stream is corrupt (bad length): reconnect */
+    TCC_ERR_PROTO = -24,   /* the stream is corrupt (bad length), or a request could only be
+                              half sent (the socket stayed full for 1 s): reconnect */
     TCC_ERR_REFUSED = -25, /* the daemon refused us for good (ERROR bad-version) */
     TCC_ERR_NOMEM = -26
 };

@@ -77,6 +77,9 @@ static int set_nonblock(int fd)
     return fl < 0 ? -1 : fcntl(fd, F_SETFL, fl | O_NONBLOCK);
 }
 
+/* How long a stream send waits for room in the socket (the daemon reads requests at once). */
+#define SEND_WAIT_MS 1000
+
 /* Send one message now; seq from our counter. */
 static int send_msg(tcc *cl, tcw_msg *m)
 {
@@ -93,14 +96,24 @@ static int send_msg(tcc *cl, tcw_msg *m)
         return 0;
     }
     /* stream: control messages are small; wait briefly for room rather than split state */
+    int64_t give_up = now_ms() + SEND_WAIT_MS;
     while (off < len) {
         ssize_t n = send(cl->fd, buf + off, len - off, MSG_NOSIGNAL);
         if (n > 0) {
             off += (size_t)n;
         } else if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
+            int64_t left = give_up - now_ms();
             struct pollfd pfd = { .fd = cl->fd, .events = POLLOUT };
-            if (poll(&pfd, 1, 100) <= 0)
-                return TCC_ERR_SYS;
+            if (left <= 0 || poll(&pfd, 1, (int)left) == 0) {
+                if (off == 0) {
+                    errno = ETIMEDOUT; /* nothing sent: the stream is intact */
+                    return TCC_ERR_SYS;
+                }
+                /* Half a message is out: the daemon would misread whatever came next. End
+                 * our side so it drops the connection; the caller reconnects. */
+                shutdown(cl->fd, SHUT_WR);
+                return TCC_ERR_PROTO;
+            }
         } else if (n < 0 && errno == EINTR) {
             continue;
         } else {
