@@ -393,7 +393,8 @@ typedef struct {
 
 /* status: the reply to 'S'; streaming: how many 'c' the device misses (it answers 'S' with
  * records until then, as after a stall that swallowed the stop command). */
-typedef struct { const char *status; int reinit_seen; int streaming; } fake_fastrak;
+/* streaming: how many 'c' get lost; cut: the flush cut a record, its tail comes first */
+typedef struct { const char *status; int reinit_seen; int streaming; int cut; } fake_fastrak;
 
 static void run(tcd_fastrak_startup *sm, fake_fastrak *f, run_log *lg)
 {
@@ -414,9 +415,10 @@ static void run(tcd_fastrak_startup *sm, fake_fastrak *f, run_log *lg)
         else if (a.tx_len == 1 && a.tx[0] == 'c')
             f->streaming = -1; /* ...this one stops the output */
         if (a.tx_len == 1 && a.tx[0] == 'S' && f->streaming >= 0) {
-            static const char rec[] = "01 "; /* the start of a binary record */
-            rxn = sizeof rec - 1;
-            memcpy(rx, rec, rxn);
+            static const char rec[] = "01 ";               /* the start of a binary record */
+            static const char tail[] = "\x80\x3f\x00\x00 01 "; /* a record's last float, then one */
+            rxn = f->cut ? sizeof tail - 1 : sizeof rec - 1;
+            memcpy(rx, f->cut ? tail : rec, rxn);
         } else if (a.tx_len == 1 && a.tx[0] == 'S' && f->status) {
             rxn = strlen(f->status);
             memcpy(rx, f->status, rxn);
@@ -447,7 +449,7 @@ START_TEST(test_startup_sequence)
     tcd_fastrak_timing_fast(&t);
     tcd_fastrak_startup sm;
     ck_assert_int_eq(tcd_fastrak_startup_init(&sm, &c, &t), TC_OK);
-    fake_fastrak f = {good_status, 0, -1};
+    fake_fastrak f = {good_status, 0, -1, 0};
     run_log lg;
     run(&sm, &f, &lg);
     ck_assert_int_eq(lg.result, TCD_STEP_DONE);
@@ -485,14 +487,14 @@ START_TEST(test_startup_failures)
     tcd_fastrak_startup sm;
     run_log lg;
 
-    fake_fastrak silent = {NULL, 0, -1};
+    fake_fastrak silent = {NULL, 0, -1, 0};
     tcd_fastrak_startup_init(&sm, &c, &t);
     run(&sm, &silent, &lg);
     ck_assert_int_eq(lg.result, TCD_STEP_FAILED);
     ck_assert_ptr_nonnull(strstr(lg.msg, "timed out"));
     ck_assert_int_eq(lg.log[lg.n - 1], 'S');
 
-    fake_fastrak wrong = {"1 junk\n", 0, -1};
+    fake_fastrak wrong = {"1 junk\n", 0, -1, 0};
     tcd_fastrak_startup_init(&sm, &c, &t);
     run(&sm, &wrong, &lg);
     ck_assert_int_eq(lg.result, TCD_STEP_FAILED);
@@ -500,7 +502,7 @@ START_TEST(test_startup_failures)
 
     /* Records where the status reply belongs (the stop was lost): 'c' again at once, and
      * the start-up goes on once the output stops; a device that never stops fails it. */
-    fake_fastrak deaf = {good_status, 0, 2};
+    fake_fastrak deaf = {good_status, 0, 2, 0};
     tcd_fastrak_startup_init(&sm, &c, &t);
     run(&sm, &deaf, &lg);
     ck_assert_int_eq(lg.result, TCD_STEP_DONE);
@@ -508,7 +510,13 @@ START_TEST(test_startup_failures)
     ck_assert_uint_eq(lg.n, sizeof(expect3) - 1);
     ck_assert_mem_eq(lg.log, expect3, sizeof(expect3) - 1);
     ck_assert_int_eq(sm.restops, 2);
-    fake_fastrak stuck = {good_status, 0, 1000};
+    /* The same when the input flush cut a record: its tail, not a '0', comes first. */
+    fake_fastrak cut = {good_status, 0, 2, 1};
+    tcd_fastrak_startup_init(&sm, &c, &t);
+    run(&sm, &cut, &lg);
+    ck_assert_int_eq(lg.result, TCD_STEP_DONE);
+    ck_assert_int_eq(sm.restops, 2);
+    fake_fastrak stuck = {good_status, 0, 1000, 0};
     tcd_fastrak_startup_init(&sm, &c, &t);
     run(&sm, &stuck, &lg);
     ck_assert_int_eq(lg.result, TCD_STEP_FAILED);

@@ -317,8 +317,15 @@ static int serialport_child(void)
         fprintf(stderr, "child: reopen after close: %s\n", err);
         return 12;
     }
-    tct_close(p);
+    /* The other end goes away (an unplugged adapter): a hang-up, not "nothing to read". */
     close(m);
+    struct pollfd pfd = {.fd = tct_fd(p), .events = POLLIN};
+    long got = poll(&pfd, 1, 1000) == 1 ? tct_read(p, b, sizeof(b)) : 1;
+    if (got != TCT_ERR_CLOSED) {
+        fprintf(stderr, "child: read after the master closed gave %ld (revents %#x)\n", got, pfd.revents);
+        return 15;
+    }
+    tct_close(p);
     return 0;
 }
 

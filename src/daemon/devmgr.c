@@ -193,15 +193,24 @@ void tcd_devmgr_destroy(tcd_devmgr *dm)
     free(dm);
 }
 
-/* Execute what the start-up machine asked for. */
+/* Execute what the start-up machine asked for: 0, 1 when the port turned out to have no RTS
+ * (the action's deadline is stale: step again now), -1 when the port failed. */
 static int do_action(tcd_devmgr *dm, const tcd_action *a)
 {
-    if (a->rts != TCD_RTS_KEEP && !dm->no_rts && tct_set_rts(dm->port, a->rts) != TCT_OK) {
-        /* No modem control (a pty): not an error, the machine skips the RTS waits. */
-        dm->no_rts = 1;
-        if (dm->spec.kind == TCD_DEV_FLOCK)
-            tcd_flock_startup_no_rts(&dm->fsm);
-        tcd_debug("device %s: no RTS control on this port", dm->desc);
+    int stale = 0;
+    if (a->rts != TCD_RTS_KEEP && !dm->no_rts) {
+        int rc = tct_set_rts(dm->port, a->rts);
+        if (rc == TCT_NO_MODEM) {
+            /* No modem control (a pty): not an error, the machine skips the RTS waits. */
+            dm->no_rts = 1;
+            if (dm->spec.kind == TCD_DEV_FLOCK) {
+                tcd_flock_startup_no_rts(&dm->fsm);
+                stale = 1;
+            }
+            tcd_debug("device %s: no RTS control on this port", dm->desc);
+        } else if (rc != TCT_OK) {
+            return -1; /* an I/O error on the port: reopen it */
+        }
     }
     if (a->flush_input)
         tct_flush_input(dm->port);
@@ -212,7 +221,7 @@ static int do_action(tcd_devmgr *dm, const tcd_action *a)
             return -1; /* a 64-byte command that does not fit an idle port: treat as hang-up */
         off += (size_t)w;
     }
-    return 0;
+    return stale;
 }
 
 static void startup_step(tcd_devmgr *dm, int64_t now_ns, const uint8_t *rx, size_t rxlen)
@@ -230,8 +239,9 @@ static void startup_step(tcd_devmgr *dm, int64_t now_ns, const uint8_t *rx, size
             schedule_reopen(dm, now_ns);
             return;
         }
-        if (do_action(dm, &a) < 0) {
-            set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "write failed during start-up");
+        int acted = do_action(dm, &a);
+        if (acted < 0) {
+            set_state(dm, TCW_DEV_RECONNECTING, TCD_LOG_WARNING, "port failed during start-up (write or RTS)");
             schedule_reopen(dm, now_ns);
             return;
         }
@@ -246,8 +256,8 @@ static void startup_step(tcd_devmgr *dm, int64_t now_ns, const uint8_t *rx, size
             set_state(dm, TCW_DEV_STREAMING, TCD_LOG_NOTICE, "start-up complete, waiting for records");
             return;
         }
-        dm->step_at = a.deadline_ns;
-        if (a.deadline_ns > now_ns)
+        dm->step_at = acted == 1 ? now_ns : a.deadline_ns;
+        if (dm->step_at > now_ns)
             return;
     }
 }
@@ -388,7 +398,7 @@ static void read_port(tcd_devmgr *dm, int64_t now_ns, tcd_frame_fn fn, void *ctx
         uint8_t buf[READ_CHUNK];
         long r = tct_read(dm->port, buf, sizeof buf);
         if (r == 0)
-            return; /* nothing more now (the transport reports end of file as TCT_ERR_CLOSED) */
+            return; /* nothing more now (both transports report end of file as TCT_ERR_CLOSED) */
         if (r < 0) {
             hangup(dm, now_ns, r == TCT_ERR_CLOSED ? "hang-up (end of file)" : tct_strerror((int)r));
             return;

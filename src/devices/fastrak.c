@@ -311,10 +311,12 @@ int tcd_fastrak_startup_step(tcd_fastrak_startup *sm, int64_t now_ns, const uint
         return TCD_STEP_FAILED;
     }
     int complete = sm->state == F_STATUS_WAIT && collect_status(sm, rx, rxlen);
-    /* A record ('0' header) where the status reply ('2') belongs: output is still on — the
-     * 'c' was lost, e.g. sent while the device was frozen. Stop it again now instead of
-     * failing the start-up and waiting for a reopen; a few times, then the reply decides. */
-    if (sm->state == F_STATUS_WAIT && sm->reply_n > 0 && sm->reply[0] == '0' &&
+    /* Anything but a status reply ('2') where the reply belongs — a record's '0' header, or,
+     * since the input flush may cut a record (a USB adapter's FIFO keeps its tail), any of
+     * a record's bytes: output is still on, the 'c' was lost (e.g. sent while the device was
+     * frozen). Stop it again now instead of failing the start-up and waiting for a reopen;
+     * a few times (stopping is idempotent), then the reply decides. */
+    if (sm->state == F_STATUS_WAIT && sm->reply_n > 0 && sm->reply[0] != '2' &&
         sm->restops < F_MAX_RESTOPS) {
         sm->restops++;
         fput(out, "c");

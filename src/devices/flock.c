@@ -90,12 +90,11 @@ int16_t tcd_flock_word_decode(const uint8_t in[2])
 static int16_t to_word(double v)
 {
     double s = v * 8192.0;
-    long k = lround(s);
-    if (k > 8191)
-        k = 8191;
-    if (k < -8192)
-        k = -8192;
-    return (int16_t)(k * 4);
+    if (!(s < 8191.0)) /* saturate before rounding: lround of a huge value is undefined */
+        s = 8191.0;
+    if (s < -8192.0)
+        s = -8192.0;
+    return (int16_t)(lround(s) * 4);
 }
 
 size_t tcd_flock_encode(const tcd_flock_cfg *cfg, int address, const tc_pose *pose,

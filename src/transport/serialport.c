@@ -96,6 +96,7 @@ static int sp_open_locked(const char *spec, int baud, int lock_fd, tct_port **ou
 
     char why[TCT_ERR_MAX];
     int r = tct_excl(fd, spec, err, errlen);
+    int excl = r == TCT_OK; /* the flag is ours to clear only if we set it */
     if (r == TCT_OK) {
         /* libserialport leaves some input processing on (ICRNL, IXANY on
          * 0.1.1): make the line fully binary-transparent. */
@@ -112,6 +113,8 @@ static int sp_open_locked(const char *spec, int baud, int lock_fd, tct_port **ou
         }
     }
     if (r != TCT_OK) {
+        if (excl)
+            ioctl(fd, TIOCNXCL); /* as in tty.c: the flag would outlive this failed open */
         sp_close(sp);
         sp_free_port(sp);
         return r;
@@ -120,6 +123,7 @@ static int sp_open_locked(const char *spec, int baud, int lock_fd, tct_port **ou
 
     sp_tport *p = calloc(1, sizeof(*p));
     if (!p) {
+        ioctl(fd, TIOCNXCL);
         sp_close(sp);
         sp_free_port(sp);
         if (err && errlen)
@@ -142,17 +146,20 @@ static long io_status(void)
     return errno == EIO ? TCT_ERR_CLOSED : TCT_ERR_IO;
 }
 
+/* read() on libserialport's descriptor rather than sp_nonblocking_read: that one returns 0
+ * both for "nothing now" and for end of file, and an unplugged USB adapter (POLLIN|POLLHUP,
+ * read() = 0) would then spin the loop until the watchdog instead of being a hang-up. */
 static long sp_read_port(tct_port *port, void *buf, size_t len)
 {
     sp_tport *p = (sp_tport *)port;
     if (len == 0)
         return 0;
-    enum sp_return r = sp_nonblocking_read(p->sp, buf, len);
+    ssize_t r = read(p->fd, buf, len);
     if (r > 0)
         return (long)r;
     if (r == 0)
-        return 0;
-    if (errno == EAGAIN || errno == EINTR)
+        return TCT_ERR_CLOSED;
+    if (errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR)
         return 0;
     return io_status();
 }

@@ -22,8 +22,10 @@ static int tty_setup(int fd, const char *path, int baud, tct_port **out_port, ch
 {
     char why[TCT_ERR_MAX];
     int r = tct_lock(fd, path, err, errlen);
-    if (r != TCT_OK)
-        goto fail;
+    if (r != TCT_OK) {
+        close(fd); /* the exclusive flag, if any, is another opener's: leave it */
+        return r;
+    }
     int fl = fcntl(fd, F_GETFL);
     if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) != 0) {
         if (err && errlen)
@@ -51,6 +53,7 @@ static int tty_setup(int fd, const char *path, int baud, tct_port **out_port, ch
     *out_port = &p->base;
     return TCT_OK;
 fail:
+    ioctl(fd, TIOCNXCL); /* ours: a pty keeps it while its master is open, later opens would fail */
     close(fd);
     return r;
 }
