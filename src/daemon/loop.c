@@ -16,6 +16,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <sys/signalfd.h>
 #include <time.h>
 #include <unistd.h>
@@ -60,14 +61,23 @@ static void status_notify(tcd_daemon *d)
 
 int tcd_daemon_reload(tcd_daemon *d, char *err, size_t errlen)
 {
-    uint32_t old = d->cal.id;
-    if (tcd_calhold_reload(&d->cal, err, errlen) < 0) {
-        tcd_err("calibration reload failed, keeping calibration %08x: %s", old, err);
-        return -1;
+    if (d->pass && d->reload_pass == d->pass) { /* this pass reloaded already: same answer */
+        snprintf(err, errlen, "%s", d->reload_err);
+        return d->reload_rc;
     }
-    tcd_notice("calibration reloaded: %s (id %08x -> %08x, level %d)", d->cal.path, old, d->cal.id,
-               tcd_calhold_level(&d->cal));
-    return 0;
+    uint32_t old = d->cal.id;
+    d->reload_pass = d->pass;
+    d->reload_err[0] = '\0';
+    if (tcd_calhold_reload(&d->cal, d->reload_err, sizeof d->reload_err) < 0) {
+        tcd_err("calibration reload failed, keeping calibration %08x: %s", old, d->reload_err);
+        d->reload_rc = -1;
+    } else {
+        tcd_notice("calibration reloaded: %s (id %08x -> %08x, level %d)", d->cal.path, old, d->cal.id,
+                   tcd_calhold_level(&d->cal));
+        d->reload_rc = 0;
+    }
+    snprintf(err, errlen, "%s", d->reload_err);
+    return d->reload_rc;
 }
 
 /* The per-sample path: records -> apply -> one encoded batch -> every publisher. */
@@ -127,6 +137,15 @@ static void forward_signal(int sig)
 static int make_signalfd(void)
 {
     loop_thread = pthread_self();
+    sigset_t set;
+    sigemptyset(&set);
+    sigaddset(&set, SIGTERM);
+    sigaddset(&set, SIGINT);
+    sigaddset(&set, SIGHUP);
+    /* Blocked before the handler exists: a signal in between would otherwise reach
+     * forward_signal on this very thread, which would forward it to itself for ever. */
+    if (pthread_sigmask(SIG_BLOCK, &set, NULL) != 0)
+        return -1;
     struct sigaction sa;
     memset(&sa, 0, sizeof sa);
     sa.sa_handler = forward_signal;
@@ -136,19 +155,35 @@ static int make_signalfd(void)
     sigaction(SIGINT, &sa, NULL);
     sigaction(SIGHUP, &sa, NULL);
     signal(SIGPIPE, SIG_IGN);
-    sigset_t set;
-    sigemptyset(&set);
-    sigaddset(&set, SIGTERM);
-    sigaddset(&set, SIGINT);
-    sigaddset(&set, SIGHUP);
-    if (pthread_sigmask(SIG_BLOCK, &set, NULL) != 0)
-        return -1;
     return signalfd(-1, &set, SFD_NONBLOCK | SFD_CLOEXEC);
+}
+
+/* Every allowed client holds a descriptor: raise the soft limit (often 1024) toward the hard
+ * one so the configured maxima can be reached, and say so if they cannot. */
+static void raise_fd_limit(const tcd_config *cfg)
+{
+    rlim_t need = 64 + (rlim_t)(cfg->unix_path[0] ? cfg->unix_max_clients : 0) +
+                  (rlim_t)(cfg->vrpn_host[0] ? cfg->vrpn_max_clients : 0) +
+                  (rlim_t)(cfg->igtl_host[0] ? cfg->igtl_max_clients : 0);
+    struct rlimit rl;
+    if (getrlimit(RLIMIT_NOFILE, &rl) != 0 || rl.rlim_cur >= need)
+        return;
+    rlim_t want = rl.rlim_max == RLIM_INFINITY || rl.rlim_max > need ? need : rl.rlim_max;
+    if (want > rl.rlim_cur) {
+        struct rlimit nl = {want, rl.rlim_max};
+        if (setrlimit(RLIMIT_NOFILE, &nl) == 0)
+            rl.rlim_cur = want;
+    }
+    if (rl.rlim_cur < need)
+        tcd_warn("the configured client maxima need up to %llu file descriptors, the limit is %llu: "
+                 "connections beyond it wait (raise LimitNOFILE=)",
+                 (unsigned long long)need, (unsigned long long)rl.rlim_cur);
 }
 
 int tcd_daemon_init(tcd_daemon *d)
 {
     char err[400];
+    raise_fd_limit(&d->cfg);
     d->sigfd = -1;
     d->last_state = -1;
     d->last_level = -1;
@@ -297,6 +332,7 @@ int tcd_daemon_run(tcd_daemon *d)
     status_notify(d);
     tcd_notice("started (%s)", TCD_VERSION);
 
+    int exit_code = 0;
     while (d->running) {
         now = tcd_now_mono();
         int64_t deadline = tcd_devmgr_deadline(d->dev);
@@ -337,9 +373,11 @@ int tcd_daemon_run(tcd_daemon *d)
         int rc = poll(pfd, (nfds_t)n, timeout_ms);
         if (rc < 0 && errno != EINTR) {
             tcd_err("poll: %s", strerror(errno));
+            exit_code = 1;
             break;
         }
         now = tcd_now_mono();
+        d->pass++;
         if (rc > 0 && pfd[i_sig].revents)
             handle_signals(d);
         if (!d->running)
@@ -362,5 +400,5 @@ int tcd_daemon_run(tcd_daemon *d)
     }
     tcd_notify_send(&d->notify, "STOPPING=1");
     free(pfd);
-    return 0;
+    return exit_code;
 }

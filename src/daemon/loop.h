@@ -42,6 +42,11 @@ typedef struct tcd_daemon {
     uint32_t last_calib_id;
     int64_t next_status_ns;
     uint64_t frames_published;
+    /* RELOADs (and SIGHUPs) within one pass of the loop share one reload: a client sending
+     * a stream of them costs one file read per pass, not one per request. */
+    uint64_t pass, reload_pass;
+    int reload_rc;
+    char reload_err[300];
 } tcd_daemon;
 
 /* Monotonic and real clocks in ns. */

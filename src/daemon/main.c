@@ -59,8 +59,13 @@ static int load_config_file(const char *path, int explicit_path, tcd_config *cfg
         return -1;
     }
     len = fread(text, 1, cap, f);
-    int too_big = len == cap;
+    int too_big = len == cap, read_err = ferror(f) ? errno : 0;
     fclose(f);
+    if (read_err) { /* e.g. EISDIR: --config /etc/ is not an empty file */
+        free(text);
+        snprintf(err, errlen, "%s: %s", path, strerror(read_err));
+        return -1;
+    }
     if (too_big) {
         free(text);
         snprintf(err, errlen, "%s: larger than 1 MiB", path);

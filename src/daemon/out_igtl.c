@@ -35,6 +35,7 @@ struct tcd_igtlout {
     gclient **clients;
     int nclients, max_clients;
     unsigned next_id;
+    tcd_accept_rest rest;        /* accept() out of descriptors */
     char names[TCD_BATCH_MAX][IGW_DEVICE_LEN + 1]; /* device name of sensor i+1 */
     uint8_t frame[TCD_BATCH_MAX * IGW_TRANSFORM_MSG_LEN];
     int warned_units;
@@ -128,7 +129,7 @@ int tcd_igtlout_pollfds(tcd_igtlout *g, struct pollfd *pfd, int max)
     if (max < 1)
         return 0;
     int n = 0;
-    pfd[n++] = (struct pollfd){.fd = g->lfd, .events = g->nclients < g->max_clients ? POLLIN : 0};
+    pfd[n++] = (struct pollfd){.fd = g->lfd, .events = g->nclients < g->max_clients ? tcd_accept_events(&g->rest) : 0};
     for (int i = 0; i < g->nclients; i++) {
         gclient *c = g->clients[i];
         c->pfd_index = -1;
@@ -196,14 +197,17 @@ static void client_readable(gclient *c)
     }
 }
 
-static void accept_clients(tcd_igtlout *g)
+static void accept_clients(tcd_igtlout *g, int64_t now_ns)
 {
     while (g->nclients < g->max_clients) {
         struct sockaddr_in peer;
         socklen_t pl = sizeof peer;
         int fd = accept4(g->lfd, (struct sockaddr *)&peer, &pl, SOCK_NONBLOCK | SOCK_CLOEXEC);
-        if (fd < 0)
+        if (fd < 0) {
+            tcd_accept_failed(&g->rest, errno, "igtl", now_ns);
             return;
+        }
+        tcd_accept_ok(&g->rest, "igtl");
         char who[48];
         tcd_peer_name(&peer, who, sizeof who);
         if (pl < sizeof peer || peer.sin_family != AF_INET || !tcd_peer_allowed(&g->d->cfg, &peer)) {
@@ -257,7 +261,7 @@ void tcd_igtlout_dispatch(tcd_igtlout *g, const struct pollfd *pfd, int n, int64
             client_flush(c);
     }
     if (n >= 1 && (pfd[0].revents & POLLIN))
-        accept_clients(g);
+        accept_clients(g, now_ns);
     reap(g);
 }
 

@@ -1,9 +1,14 @@
-/* out_tcp — TCP listener, allow rule and bounded output queue for the foreign outputs. */
+/* out_tcp — TCP listener, allow rule and bounded output queue for the foreign outputs;
+ * the resting rule for every listener. */
 #include "daemon/out_tcp.h"
+
+#include "daemon/log.h"
+#include "daemon/loop.h"
 
 #include <arpa/inet.h>
 #include <errno.h>
 #include <netinet/tcp.h>
+#include <poll.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -109,4 +114,31 @@ void tcd_peer_name(const struct sockaddr_in *a, char *buf, size_t len)
     char ip[INET_ADDRSTRLEN] = "?";
     inet_ntop(AF_INET, &a->sin_addr, ip, sizeof ip);
     snprintf(buf, len, "%s:%u", ip, ntohs(a->sin_port));
+}
+
+short tcd_accept_events(tcd_accept_rest *r)
+{
+    if (r->until_ns && tcd_now_mono() < r->until_ns)
+        return 0;
+    r->until_ns = 0;
+    return POLLIN;
+}
+
+int tcd_accept_failed(tcd_accept_rest *r, int err, const char *what, int64_t now_ns)
+{
+    if (err != EMFILE && err != ENFILE && err != ENOBUFS && err != ENOMEM)
+        return 0;
+    r->until_ns = now_ns + TCD_ACCEPT_REST_NS;
+    if (!r->warned)
+        tcd_warn("%s: cannot accept connections: %s (retrying every %d ms)", what, strerror(err),
+                 (int)(TCD_ACCEPT_REST_NS / 1000000));
+    r->warned = 1;
+    return 1;
+}
+
+void tcd_accept_ok(tcd_accept_rest *r, const char *what)
+{
+    if (r->warned)
+        tcd_notice("%s: accepting connections again", what);
+    r->warned = 0;
 }

@@ -26,6 +26,23 @@ int tcd_outq_put(tcd_outq *q, const uint8_t *src, size_t n);
  * when the connection failed. */
 int tcd_outq_flush(tcd_outq *q, int fd);
 
+/* accept() refused for want of descriptors or memory (EMFILE, ENFILE, ENOBUFS, ENOMEM)
+ * leaves the connection queued and the listener readable: a listener that polled on would
+ * spin the loop. Such a listener rests for TCD_ACCEPT_REST_NS instead (every listener: TCP
+ * and the Unix socket), with one warning per episode. */
+#define TCD_ACCEPT_REST_NS (250 * 1000000LL)
+typedef struct {
+    int64_t until_ns;   /* not polled before this (monotonic) */
+    int warned;         /* this episode was logged */
+} tcd_accept_rest;
+/* POLLIN, or 0 while resting. */
+short tcd_accept_events(tcd_accept_rest *r);
+/* After accept() failed with errno err: 1 if the listener now rests (logged once under
+ * what), 0 for the harmless ones (EAGAIN, EINTR, a connection aborted before accept). */
+int tcd_accept_failed(tcd_accept_rest *r, int err, const char *what, int64_t now_ns);
+/* After an accept() that worked: the episode, if any, is over. */
+void tcd_accept_ok(tcd_accept_rest *r, const char *what);
+
 /* Nonblocking, close-on-exec listener on host:port (IPv4, SO_REUSEADDR). */
 int tcd_tcp_listen(const char *host, int port, int *out_fd, char *err, size_t errlen);
 /* A new client socket: TCP_NODELAY (one write per frame, send it now) and a fixed 64 KiB

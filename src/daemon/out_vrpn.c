@@ -51,6 +51,7 @@ struct tcd_vrpnout {
     vclient **clients;
     int nclients, max_clients;
     unsigned next_id;
+    tcd_accept_rest rest;      /* accept() out of descriptors */
     uint32_t seq;
     uint8_t frame[TCD_BATCH_MAX * VRW_POS_QUAT_MSG_LEN];
     int warned_units;
@@ -213,7 +214,7 @@ int tcd_vrpnout_pollfds(tcd_vrpnout *v, struct pollfd *pfd, int max)
     if (max < 2)
         return 0;
     int n = 0;
-    pfd[n++] = (struct pollfd){.fd = v->lfd, .events = v->nclients < v->max_clients ? POLLIN : 0};
+    pfd[n++] = (struct pollfd){.fd = v->lfd, .events = v->nclients < v->max_clients ? tcd_accept_events(&v->rest) : 0};
     pfd[n++] = (struct pollfd){.fd = v->ufd, .events = POLLIN};
     for (int i = 0; i < v->nclients; i++) {
         vclient *c = v->clients[i];
@@ -372,8 +373,11 @@ static void accept_clients(tcd_vrpnout *v, int64_t now_ns)
         struct sockaddr_in peer;
         socklen_t pl = sizeof peer;
         int fd = accept4(v->lfd, (struct sockaddr *)&peer, &pl, SOCK_NONBLOCK | SOCK_CLOEXEC);
-        if (fd < 0)
+        if (fd < 0) {
+            tcd_accept_failed(&v->rest, errno, "vrpn", now_ns);
             return;
+        }
+        tcd_accept_ok(&v->rest, "vrpn");
         if (pl < sizeof peer || peer.sin_family != AF_INET || !tcd_peer_allowed(&v->d->cfg, &peer)) {
             char who[48];
             tcd_peer_name(&peer, who, sizeof who);

@@ -7,6 +7,7 @@
 #define _GNU_SOURCE /* accept4 */
 #include "daemon/control.h"
 #include "daemon/log.h"
+#include "daemon/out_tcp.h"
 #include "daemon/publish.h"
 
 #include <errno.h>
@@ -42,6 +43,7 @@ struct tcd_unixpub {
     size_t bufsize;
     int64_t timeout_ns;
     unsigned next_id;
+    tcd_accept_rest rest;    /* accept() out of descriptors */
 };
 
 static void client_close(tcd_unixpub *pub, uclient *c, const char *why)
@@ -246,7 +248,7 @@ int tcd_unixpub_pollfds(tcd_unixpub *pub, struct pollfd *pfd, int max)
     if (max < 1)
         return 0;
     pfd[n].fd = pub->lfd;
-    pfd[n].events = POLLIN;
+    pfd[n].events = tcd_accept_events(&pub->rest);
     pfd[n].revents = 0;
     n++;
     for (int i = 0; i < pub->nclients && n < max; i++, n++) {
@@ -278,10 +280,12 @@ static void accept_clients(tcd_unixpub *pub, int64_t now_ns)
     for (int budget = 0; budget < 16; budget++) {
         int fd = accept4(pub->lfd, NULL, NULL, SOCK_CLOEXEC | SOCK_NONBLOCK);
         if (fd < 0) {
-            if (errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR)
+            if (!tcd_accept_failed(&pub->rest, errno, pub->path, now_ns) && errno != EAGAIN &&
+                errno != EWOULDBLOCK && errno != EINTR && errno != ECONNABORTED)
                 tcd_warn("accept on %s: %s", pub->path, strerror(errno));
             return;
         }
+        tcd_accept_ok(&pub->rest, pub->path);
         if (pub->nclients == pub->max_clients) {
             tcd_info("refused a client: %d clients connected (max_clients)", pub->nclients);
             refuse(fd);
@@ -346,9 +350,13 @@ static void client_request(tcd_unixpub *pub, uclient *c, const tcw_msg *req, int
     client_send_msg(c, &e, now_ns);
 }
 
+/* Reads per wake-up and client: a client that writes without pause gets its turn like the
+ * rest and cannot hold the loop (what it sent more stays readable for the next pass). */
+#define READS_PER_WAKEUP 4
+
 static void client_readable(tcd_unixpub *pub, uclient *c, int64_t now_ns)
 {
-    for (;;) {
+    for (int reads = 0; reads < READS_PER_WAKEUP; reads++) {
         size_t space;
         uint8_t *p = tcw_stream_space(&c->in, &space);
         if (space == 0) {

@@ -31,6 +31,10 @@ check_bad() { # FILE-CONTENT EXPECTED-STDERR-REGEX
     printf '%s\n' "$1" >"$WORK/bad.conf"
     check_fails "bad config '$1'" "$2" --config "$WORK/bad.conf"
 }
+# A directory is not an empty file: it fails, it does not start on the defaults.
+check_fails "--config DIR" "$WORK: Is a directory" --config "$WORK"
+# low_latency takes yes or no.
+check_bad $'device = fastrak:/dev/ttyUSB0,low_latency=maybe' "bad.conf:1: device: low_latency: expected yes or no"
 check_bad $'# x\n[device]\nwatchdog = 100' "bad.conf:3: watchdog: expected a number 0.1..60"
 check_bad $'[unix]\n\nmax_clients = many' "bad.conf:3: max_clients: expected an integer"
 check_bad $'[nosuch]' "bad.conf:1: unknown section"

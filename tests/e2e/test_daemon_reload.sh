@@ -52,5 +52,26 @@ if [ -x "$BIN/tcal-listen" ]; then
     out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 30 --expect-level 1) || fail "after SET_LEVEL 1: $out"
     wait_for_log "correction level set to 1"
 fi
+
+# A client that floods RELOAD (5000 at once, never reading its replies) costs one reload per
+# pass of the loop, not one per request, and gets only its turn: the other client's stream
+# keeps flowing. (Before, 5000 reloads in one go stalled every client for seconds.)
+n_before=$(grep -c "calibration reloaded" "$WORK/daemon.log")
+python3 - "$SOCK" "$SRC/tests/e2e" <<'PY' &
+import socket, sys, time
+sys.path.insert(0, sys.argv[2])
+import daemon_client as dc
+s = socket.socket(socket.AF_UNIX)
+s.connect(sys.argv[1])
+s.sendall(b"".join(dc.msg(dc.T_RELOAD, i + 1) for i in range(5000)))
+time.sleep(3)
+PY
+FLOOD_PID=$!
+out=$($PY unix "$SOCK" --seconds 2 --min-poses 150 --max-gap-ms 500) || fail "during a RELOAD flood: $out"
+echo "RELOAD flood: $out"
+wait "$FLOOD_PID" || fail "flooding client failed"
+n_reloads=$(( $(grep -c "calibration reloaded" "$WORK/daemon.log") - n_before ))
+echo "5000 RELOAD requests: $n_reloads reloads"
+[ "$n_reloads" -ge 1 ] && [ "$n_reloads" -le 500 ] || fail "5000 RELOADs gave $n_reloads reloads"
 stop_daemon
 echo "PASS"
