@@ -521,6 +521,70 @@ END_TEST
 
 /* A later minor version may add sections: an unknown section is skipped and the blob loads
  * with the same behaviour. */
+/* Load errors that come with a message, from a blob made consistent again (CRC fixed). */
+static void refused_with(const uint8_t *b, size_t len, const char *want)
+{
+    char err[512];
+    tc_calib *c = NULL;
+    int rc = tc_calib_load(b, len, &c, NULL, err, sizeof err);
+    ck_assert_msg(rc == TC_ERR_FORMAT && c == NULL, "rc %d, expected a format error about '%s'", rc, want);
+    ck_assert_msg(strstr(err, want) != NULL, "message '%s' lacks '%s'", err, want);
+}
+
+/* Fields the loader checks against each other: header flags (none is defined), the mesh
+ * parity against the tetrahedrization option, and LUT dims against the bytes that follow. */
+START_TEST(flags_parity_and_lut_size)
+{
+    tc_build_options o;
+    tc_build_options_default(&o);
+    o.tets = TC_TETS_A;
+    tc_calib *c = build(&o, 1);
+    uint8_t *buf;
+    size_t len;
+    save_ok(c, &buf, &len);
+    tc_calib_destroy(c);
+    uint8_t *b = malloc(len);
+    memcpy(b, buf, len);
+    put_u32(b + 12, 1);
+    fix_crc(b, len);
+    refused_with(b, len, "header flags 0x00000001: expected 0");
+
+    section s[32];
+    int ns = sections(buf, len, s, 32);
+    const section *opts = find(s, ns, "OPTS", 0);
+    memcpy(b, buf, len);
+    put_u32(b + opts->off + 4, TC_TETS_B); /* options say B; the one mesh is A's (parity 0) */
+    fix_crc(b, len);
+    refused_with(b, len, "mesh parity 0 disagrees with tetrahedrization option 2");
+
+    /* A LUTB section claiming 160x160x150 points (3.84 M: within the builder's 4 M limit, so
+     * not "too large") followed by no values: refused before 215 MB are allocated. */
+    uint8_t lut[16 + 12 + 48];
+    memcpy(lut, "LUTB", 4);
+    put_u32(lut + 4, 0);
+    put_u64(lut + 8, sizeof lut - 16);
+    put_u32(lut + 16, 160);
+    put_u32(lut + 20, 160);
+    put_u32(lut + 24, 150);
+    for (int i = 0; i < 6; i++) {
+        double v = i < 3 ? -10.0 : 0.5;
+        uint64_t u;
+        memcpy(&u, &v, 8);
+        put_u64(lut + 28 + 8 * i, u);
+    }
+    size_t nlen = len + sizeof lut;
+    uint8_t *big = malloc(nlen);
+    memcpy(big, buf, len - 4);
+    memcpy(big + len - 4, lut, sizeof lut);
+    put_u64(big + 16, nlen);
+    fix_crc(big, nlen);
+    refused_with(big, nlen, "lut of 160x160x150 points: its 26880000 values do not fit");
+    free(big);
+    free(b);
+    free(buf);
+}
+END_TEST
+
 START_TEST(unknown_section_and_minor_version_accepted)
 {
     tc_calib *c = build(NULL, 1);
@@ -712,6 +776,7 @@ static Suite *blob_suite(void)
     add_case(s, "mutations_with_valid_crc_never_crash", mutations_with_valid_crc_never_crash);
     add_case(s, "absurd_finite_values_stay_defined", absurd_finite_values_stay_defined);
     add_case(s, "small_error_buffer", small_error_buffer);
+    add_case(s, "flags_parity_and_lut_size", flags_parity_and_lut_size);
     return s;
 }
 

@@ -19,7 +19,7 @@ int tc_bake_build(const tc_tricubic *fwd, const tc_tricubic *cpos, const tc_tric
     int fd[3];
     tc_bake_dims(fwd->dim, n, fd);
     long nv = (long)fd[0] * fd[1] * fd[2];
-    if (nv > 4000000)
+    if (nv > TC_BAKE_MAX_POINTS)
         return TC_ERR_ARG;
     tc_vec3 *pos = malloc((size_t)nv * sizeof *pos), *err = malloc((size_t)nv * sizeof *err);
     tc_quat *qe = malloc((size_t)nv * sizeof *qe);

@@ -13,6 +13,8 @@
 #include "core/tetmesh.h"
 
 #define TC_BAKE_MAX 16
+/* Most vertices a baked mesh may have (the builder and the blob loader both hold to it). */
+#define TC_BAKE_MAX_POINTS 4000000
 
 /* Fine lattice dims for a coarse grid and factor n. */
 void tc_bake_dims(const int dim[3], int n, int out_fine[3]);

@@ -494,15 +494,25 @@ static int quats_unit(rbuf *r, const tc_quat *q, size_t n, const char *what)
     return 0;
 }
 
-static int read_dims(rbuf *r, int dim[3], int lo, const char *what)
+/* Grid-sized sections: the builder's grid (<= 1000 per axis, 2 000 000 points) plus a
+ * shell layer on each side. LUTs and baked meshes have their own, larger limits. */
+#define GRID_AXIS_MAX 1002
+#define GRID_POINTS_MAX 2200000
+
+static int read_dims_max(rbuf *r, int dim[3], int lo, int axis_max, long points_max, const char *what)
 {
     for (int a = 0; a < 3; a++)
-        dim[a] = r_int_in(r, lo, 1002, what);
+        dim[a] = r_int_in(r, lo, axis_max, what);
     if (r->failed)
         return -1;
-    if ((long)dim[0] * dim[1] * dim[2] > 2200000)
+    if ((long)dim[0] * dim[1] * dim[2] > points_max)
         return r_fail(r, "%s %dx%dx%d too large", what, dim[0], dim[1], dim[2]);
     return 0;
+}
+
+static int read_dims(rbuf *r, int dim[3], int lo, const char *what)
+{
+    return read_dims_max(r, dim, lo, GRID_AXIS_MAX, GRID_POINTS_MAX, what);
 }
 
 static int read_spline(rbuf *r, tc_calib *c, tc_tricubic *s, int ncomp)
@@ -662,12 +672,16 @@ static int read_lut(rbuf *r, tc_calib *c)
 {
     int dim[3];
     double lo[3], step[3];
-    if (read_dims(r, dim, 2, "lut dims"))
+    if (read_dims_max(r, dim, 2, 1000, TC_LUT_MAX_POINTS, "lut dims"))
         return -1;
     r_f64_into(r, lo, 3, "lut origin");
     r_f64_into(r, step, 3, "lut step");
     if (r->failed)
         return -1;
+    size_t nval = (size_t)dim[0] * dim[1] * dim[2] * TC_LUT_NCOMP;
+    if (nval > (r->len - r->pos) / 8) /* before allocating what a length field asks for */
+        return r_fail(r, "lut of %dx%dx%d points: its %zu values do not fit in the remaining %zu bytes", dim[0],
+                      dim[1], dim[2], nval, r->len - r->pos);
     if (tc_lut_init(dim, lo, step, &c->lut) != TC_OK)
         return r_fail(r, "lut %dx%dx%d with steps (%g, %g, %g) rejected", dim[0], dim[1], dim[2], step[0],
                       step[1], step[2]);
@@ -680,7 +694,7 @@ static int read_bake(rbuf *r, tc_calib *c)
     int n = r_int_in(r, 1, TC_BAKE_MAX, "bake factor");
     int shell = r_int_in(r, 0, 1, "bake shell");
     int dim[3];
-    if (r->failed || read_dims(r, dim, 2, "bake dims"))
+    if (r->failed || read_dims_max(r, dim, 2, 1024, TC_BAKE_MAX_POINTS, "bake dims"))
         return -1;
     int fine[3];
     tc_bake_dims(c->dim, n, fine);
@@ -729,7 +743,11 @@ int tc_calib_load(const uint8_t *buf, size_t len, tc_calib **out, tc_provenance 
         return TC_ERR_VERSION;
     }
     r.pos = 12;
-    r_u32(&r);
+    uint32_t flags = r_u32(&r);
+    if (flags != 0) { /* no flag is defined: a writer that sets one means something we do not know */
+        r_fail(&r, "header flags 0x%08x: expected 0 (written by a newer trackcal?)", flags);
+        return TC_ERR_FORMAT;
+    }
     uint64_t total = r_u64(&r);
     if (total != len) {
         r_fail(&r, "file is %zu bytes but its header says %llu (truncated or padded)", len,
@@ -933,8 +951,13 @@ int tc_calib_load(const uint8_t *buf, size_t len, tc_calib **out, tc_provenance 
             r_fail(&r, "required section %s missing", missing);
         else if (c->nmesh != want_meshes)
             r_fail(&r, "%d mesh section(s) for tetrahedrization option %d", c->nmesh, c->opt.tets);
-        else if (c->mesh[0].shell != c->opt.shell)
+        else if (c->mesh[0].shell != c->opt.shell || (c->nmesh == 2 && c->mesh[1].shell != c->opt.shell))
             r_fail(&r, "mesh shell flag disagrees with the options");
+        else if (c->nmesh == 1 && c->mesh[0].parity != (c->opt.tets == TC_TETS_B))
+            r_fail(&r, "mesh parity %d disagrees with tetrahedrization option %d", c->mesh[0].parity, c->opt.tets);
+        else if (c->nmesh == 2 && (c->mesh[0].parity != 0 || c->mesh[1].parity != 1))
+            r_fail(&r, "mesh parities %d, %d: expected 0 and 1 for the average of both", c->mesh[0].parity,
+                   c->mesh[1].parity);
         else if (c->default_model == 0)
             c->default_model = TC_MODEL_LEVELS;
         if (!r.failed && !(c->models & TC_MODEL_BIT(c->default_model)))

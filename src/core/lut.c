@@ -18,7 +18,7 @@ int tc_lut_init(const int dim[3], const double lo[3], const double step[3], tc_l
             return TC_ERR_ARG;
         n *= dim[a];
     }
-    if (n > 4000000)
+    if (n > TC_LUT_MAX_POINTS)
         return TC_ERR_ARG;
     l->val = calloc((size_t)n * TC_LUT_NCOMP, sizeof *l->val);
     if (!l->val)

@@ -8,6 +8,8 @@
 
 #include "trackcal/calib.h"
 
+/* Most lattice points a LUT may have (the builder and the blob loader both hold to it). */
+#define TC_LUT_MAX_POINTS 4000000
 #define TC_LUT_NCOMP 7
 
 typedef struct {

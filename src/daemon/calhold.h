@@ -8,12 +8,15 @@
 #define TCD_CALHOLD_H
 
 #include "daemon/config.h"
+#include "io/calfile.h"
 #include "trackcal/calib.h"
 
 #include <stddef.h>
 #include <stdint.h>
 
-#define TCD_CALIB_MAX_BYTES (256u * 1024 * 1024)
+/* As large as the tools read (io/calfile.h): a blob tcal-build writes and tcal-apply loads
+ * must not be refused by the daemon. */
+#define TCD_CALIB_MAX_BYTES TC_BLOB_MAX_BYTES
 
 typedef struct {
     tc_calib *calib;             /* NULL = none */

@@ -352,20 +352,23 @@ int tc_read_file(const char *path, char **out_buf, size_t *out_len, size_t max_l
         snprintf(err, errlen, "%s: %s", path, strerror(errno));
         return -1;
     }
-    size_t cap = 65536, len = 0;
+    size_t cap = max_len < 65536 ? (max_len ? max_len : 1) : 65536, len = 0;
     char *buf = malloc(cap + 1);
     if (!buf)
         goto nomem;
     for (;;) {
         if (len == cap) {
             if (cap >= max_len) {
+                int ch = getc(f); /* exactly max_len bytes is not too large */
+                if (ch == EOF && !ferror(f))
+                    break;
                 snprintf(err, errlen, "%s: file larger than %zu bytes", path, max_len);
                 free(buf);
                 if (f != stdin)
                     fclose(f);
                 return -1;
             }
-            cap *= 2;
+            cap = cap > max_len / 2 ? max_len : cap * 2;
             char *nb = realloc(buf, cap + 1);
             if (!nb) {
                 free(buf);
