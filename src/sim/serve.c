@@ -78,8 +78,10 @@ typedef struct {
     char slave_path[PATH_MAX];
     FILE *truth;
     int truth_dirty;
+    int truth_failed;        /* a write of the truth log failed (reported once) */
     int64_t truth_flush_at;
     int ctl_listen;
+    int64_t accept_rest_until; /* accept() out of descriptors: the listener rests until then */
     ctl_client clients[MAX_CLIENTS];
     tcsim_ctl_lines stdin_lines;
     int stdin_open;
@@ -261,9 +263,9 @@ static int parse_options(server *sv, int argc, char **argv)
         case OPT_SEED: {
             char *end;
             errno = 0;
-            unsigned long long s = strtoull(optarg, &end, 0);
-            if (end == optarg || *end || errno || optarg[0] == '-') {
-                fprintf(stderr, "tcal-sim serve: --seed '%s': expected an unsigned integer\n", optarg);
+            unsigned long long s = strtoull(optarg, &end, 10); /* decimal, as tcal-sim grid/test read it */
+            if (end == optarg || *end || errno || optarg[0] < '0' || optarg[0] > '9') {
+                fprintf(stderr, "tcal-sim serve: --seed '%s': expected an unsigned decimal integer\n", optarg);
                 return -1;
             }
             sv->seed = s;
@@ -751,15 +753,21 @@ static int64_t next_wakeup(const server *sv, int64_t now)
         d = sv->unplug_until;
     if (sv->truth_dirty && sv->truth_flush_at < d)
         d = sv->truth_flush_at;
+    if (sv->accept_rest_until > now && sv->accept_rest_until < d)
+        d = sv->accept_rest_until;
     return d;
 }
 
-static void accept_clients(server *sv)
+static void accept_clients(server *sv, int64_t now)
 {
     for (;;) {
         int fd = accept4(sv->ctl_listen, NULL, NULL, SOCK_NONBLOCK | SOCK_CLOEXEC);
-        if (fd < 0)
+        if (fd < 0) {
+            /* The connection stays queued and the listener readable: polling on would spin. */
+            if (errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM)
+                sv->accept_rest_until = now + 250 * 1000000LL;
             return;
+        }
         int slot = -1;
         for (int i = 0; i < MAX_CLIENTS; i++)
             if (sv->clients[i].fd < 0) {
@@ -798,7 +806,7 @@ static int run(server *sv)
             pfd[nfd] = (struct pollfd){sv->master, POLLIN, 0};
             who[nfd++] = W_MASTER;
         }
-        if (sv->ctl_listen >= 0) {
+        if (sv->ctl_listen >= 0 && mono_ns() >= sv->accept_rest_until) {
             pfd[nfd] = (struct pollfd){sv->ctl_listen, POLLIN, 0};
             who[nfd++] = W_LISTEN;
         }
@@ -835,7 +843,7 @@ static int run(server *sv)
                 if (sv->master >= 0)
                     master_read(sv, now);
             } else if (who[i] == W_LISTEN) {
-                accept_clients(sv);
+                accept_clients(sv, now);
             } else if (who[i] == W_STDIN) {
                 if (control_read(sv, STDIN_FILENO, &sv->stdin_lines, now) < 0)
                     sv->stdin_open = 0;
@@ -852,7 +860,10 @@ static int run(server *sv)
         emu_tick(sv, now);
         flush_frame(sv, now);
         if (sv->truth_dirty && now >= sv->truth_flush_at) {
-            fflush(sv->truth);
+            if (fflush(sv->truth) != 0 && !sv->truth_failed) {
+                fprintf(stderr, "tcal-sim serve: --truth-log %s: %s\n", sv->truth_path, strerror(errno));
+                sv->truth_failed = 1; /* keep serving; the exit status says the log is short */
+            }
             sv->truth_dirty = 0;
             sv->truth_flush_at = now + TRUTH_FLUSH_NS;
         }
@@ -860,7 +871,8 @@ static int run(server *sv)
     return 0;
 }
 
-static void teardown(server *sv)
+/* Returns 0, or -1 if an output (the truth log) could not be written completely. */
+static int teardown(server *sv)
 {
     signal(SIGTERM, SIG_DFL);
     signal(SIGINT, SIG_DFL);
@@ -879,10 +891,22 @@ static void teardown(server *sv)
     }
     link_remove(sv);
     pty_close(sv);
-    if (sv->truth && fclose(sv->truth) != 0)
-        fprintf(stderr, "tcal-sim serve: --truth-log %s: %s\n", sv->truth_path, strerror(errno));
+    int truth_bad = 0;
+    if (sv->truth) {
+        truth_bad = ferror(sv->truth) != 0; /* before fclose, which frees it */
+        truth_bad |= fclose(sv->truth) != 0;
+    }
+    if (truth_bad && !sv->truth_failed) {
+        fprintf(stderr, "tcal-sim serve: --truth-log %s: %s\n", sv->truth_path,
+                errno ? strerror(errno) : "write error");
+        sv->truth_failed = 1;
+    }
+    sv->truth = NULL;
+    if (sv->stdin_control) /* the terminal is shared with the shell: give it back blocking */
+        fcntl(STDIN_FILENO, F_SETFL, fcntl(STDIN_FILENO, F_GETFL) & ~O_NONBLOCK);
     tcsim_motion_destroy(sv->motion);
     tcp_scene_destroy(sv->scene);
+    return sv->truth_failed ? -1 : 0;
 }
 
 int tcsim_serve_main(int argc, char **argv)
@@ -918,6 +942,7 @@ int tcsim_serve_main(int argc, char **argv)
             stop_signal ? "signal" : "quit", sv.records_written, sv.records_corrupted,
             sv.records_lost, sv.bytes_written);
 out:
-    teardown(&sv);
+    if (teardown(&sv) != 0 && status == 0)
+        status = 1;
     return status;
 }

@@ -34,7 +34,9 @@
 #define EXIT_USAGE 2
 #define EXIT_INCOMPLETE 3
 #define DEG (M_PI / 180.0)
-#define STILL_CAPACITY 20000
+/* poses the stillness window holds: --window 60 s at 1000 poses/s (the fastest simulated rate)
+ * still fits, so a window always fills */
+#define STILL_CAPACITY 65536
 
 static const char *g_cmd = "tcal-acquire";
 
@@ -55,7 +57,7 @@ static void usage(FILE *f)
             "        [--move-angle DEG] [--q-correct W,X,Y,Z] [--timeout S] [--force]\n"
             "\n"
             "  -o, --output FILE   the grid or test file to write (atomically; OUT.partial meanwhile)\n"
-            "  --force             replace an existing output (and a stale grid journal)\n"
+            "  --force             replace an existing output and its stale journal (start over)\n"
             "  -h, --help          this text\n"
             "\n"
             "Per point: place the sensor, wait until it is still (RMS spread over the window under\n"
@@ -386,7 +388,11 @@ static int next_pose(session *s, tc_pose *out, int timeout_ms)
 }
 
 /* Before any file is created: the daemon streams our sensor (and its STATUS gave the units,
- * which the daemon sends first on a stream). */
+ * which the daemon sends first on a stream). 0, -1 (no pose: said why), or STOPPED_EARLY
+ * (SIGINT/SIGTERM while waiting: the caller exits EXIT_INCOMPLETE, a journal stays). */
+#define STOPPED_EARLY (-2)
+static int stopped_status(int rc) { return rc == STOPPED_EARLY ? EXIT_INCOMPLETE : EXIT_FAIL; }
+
 static int wait_first_pose(session *s)
 {
     int64_t until = mono_ns() + (int64_t)(s->timeout_s * 1e9);
@@ -401,6 +407,10 @@ static int wait_first_pose(session *s)
         }
     }
     s->stdin_open = stdin_open;
+    if (g_stop) {
+        fprintf(stderr, "%s: stopped before the first pose\n", g_cmd);
+        return STOPPED_EARLY;
+    }
     int st = tcc_state(s->cl);
     fprintf(stderr, "%s: no pose%s from the daemon in %g s%s\n", g_cmd,
             s->sensor >= 0 ? " of the sensor" : "", s->timeout_s,
@@ -662,6 +672,21 @@ static int run_grid(session *s, const grid_opts *o)
             return EXIT_FAIL;
         }
         free(buf);
+        /* A calibration grid needs every point of its box: a file that leaves some out could
+         * never complete (the run would end INCOMPLETE however often it is resumed). */
+        int missing = 0, first = -1;
+        for (int v = 0; v < plan.npoints; v++)
+            if (!plan.planned[v] && missing++ == 0)
+                first = v;
+        if (missing) {
+            int L = plan.dim[0], M = plan.dim[1];
+            fprintf(stderr, "%s: %s: %d of the %dx%dx%d box's %d points are missing (first: i,j,k = %d,%d,%d); "
+                            "a grid needs every point\n",
+                    g_cmd, o->points_path, missing, plan.dim[0], plan.dim[1], plan.dim[2], plan.npoints, first % L,
+                    first / L % M, first / (L * M));
+            tc_acqplan_fini(&plan);
+            return EXIT_FAIL;
+        }
     } else if (tc_acqplan_box(o->dim, o->spacing, o->origin, &plan) != 0) {
         fprintf(stderr, "%s: bad grid description\n", g_cmd);
         return EXIT_USAGE;
@@ -692,8 +717,11 @@ static int run_grid(session *s, const grid_opts *o)
     }
     if (session_open(s) != 0)
         goto out;
-    if (wait_first_pose(s) != 0)
+    int first_rc = wait_first_pose(s);
+    if (first_rc != 0) {
+        exit_code = stopped_status(first_rc);
         goto out;
+    }
     if (o->resume) {
         if (load_journal(jpath, &plan, &log) != 0)
             goto out;
@@ -864,8 +892,11 @@ static int run_qcorrect(session *s, tc_vec3 a, tc_vec3 b, const char *cal_path, 
         fprintf(stderr, "%s: no --calibration: assuming the tracker frame and the user frame {F} "
                         "coincide (the level-1 transform is the identity)\n", g_cmd);
     }
-    if (session_open(s) != 0 || wait_first_pose(s) != 0)
+    if (session_open(s) != 0)
         return EXIT_FAIL;
+    int first_rc = wait_first_pose(s);
+    if (first_rc != 0)
+        return stopped_status(first_rc);
     static const char *const step_name[3] = {"unrotated", "rotated about a", "rotated about b"};
     static const char *const step_tag[3] = {"0", "a", "b"};
     tc_vec3 axis[3] = {tc_v3(0, 0, 0), a, b};
@@ -1127,8 +1158,9 @@ static int run_test(session *s, test_plan *tp, const char *out_path, int force, 
     }
     if (session_open(s) != 0)
         return EXIT_FAIL;
-    if (wait_first_pose(s) != 0)
-        return EXIT_FAIL;
+    int first_rc = wait_first_pose(s);
+    if (first_rc != 0)
+        return stopped_status(first_rc);
     textbuf tb = {0};
     tc_appendlog jl = {.fd = -1};
     int exit_code = EXIT_FAIL, first = 0;

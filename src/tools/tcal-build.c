@@ -209,8 +209,8 @@ int main(int argc, char **argv)
         case 'e': if (parse_enum(tc_names_end, "end", optarg, &opt.spline_end)) return EXIT_USAGE; break;
         case 'v': if (parse_enum(tc_names_solver, "solver", optarg, &opt.solver)) return EXIT_USAGE; break;
         case 'm':
-            if (tc_parse_int(optarg, 1, 100000, &lv)) {
-                fprintf(stderr, "tcal-build: --max-steps: expected an integer 1..100000, got '%s'\n", optarg);
+            if (tc_parse_int(optarg, 0, 100000, &lv)) { /* 0: the solver's own default (man page) */
+                fprintf(stderr, "tcal-build: --max-steps: expected an integer 0..100000, got '%s'\n", optarg);
                 return EXIT_USAGE;
             }
             opt.max_steps = (int)lv;

@@ -151,6 +151,17 @@ static int dump_grid(const tc_calib *cal)
     return 0;
 }
 
+/* Exit status after writing results to standard output: a write that failed (a full disk,
+ * /dev/full, a closed pipe) is an error, not a success with a short output. */
+static int stdout_status(int status)
+{
+    if (fflush(stdout) != 0 || ferror(stdout)) {
+        fprintf(stderr, "tcal-eval: write error on standard output\n");
+        return EXIT_DATA;
+    }
+    return status;
+}
+
 int main(int argc, char **argv)
 {
     static const struct option longopts[] = {{"json", no_argument, NULL, 'j'},
@@ -210,7 +221,7 @@ int main(int argc, char **argv)
         }
         dump_grid(gcal);
         tc_calib_destroy(gcal);
-        return 0;
+        return stdout_status(0);
     }
     if (optind != argc - 2) {
         fprintf(stderr, "tcal-eval: expected CAL.tcal and TEST.csv\n");
@@ -265,7 +276,7 @@ int main(int argc, char **argv)
         }
         tc_testfile_fini(&tf);
         tc_calib_destroy(cal);
-        return 0;
+        return stdout_status(0);
     }
     if (compare) {
         tc_eval ev;
@@ -298,7 +309,7 @@ int main(int argc, char **argv)
         tc_eval_fini(&ev);
         tc_testfile_fini(&tf);
         tc_calib_destroy(cal);
-        return status;
+        return stdout_status(status);
     }
     int n = tf.n;
     double *pe = malloc((size_t)n * sizeof *pe), *oe = malloc((size_t)n * sizeof *oe);
@@ -366,9 +377,5 @@ int main(int argc, char **argv)
     free(oe);
     tc_testfile_fini(&tf);
     tc_calib_destroy(cal);
-    if (fflush(stdout) != 0 || ferror(stdout)) {
-        fprintf(stderr, "tcal-eval: write error on standard output\n");
-        return EXIT_DATA;
-    }
-    return 0;
+    return stdout_status(0);
 }

@@ -197,4 +197,30 @@ for snap in sys.argv[2:]:
 PYEOF
 echo "kill test: $kills SIGKILLs, $runs runs, final grid complete, every accepted line kept"
 stop_daemon
+
+# A points file that leaves out points of its box could never complete: refused at once.
+{ echo "i,j,k,x_correct,y_correct,z_correct"
+  for k in 0 1; do for j in 0 1; do for i in 0 1; do
+      [ "$i$j$k" = 101 ] && continue; echo "$i,$j,$k,$i,$j,$k"; done; done; done; } >"$WORK/sparse.csv"
+rc=0
+"$ACQ" grid --unix "$WORK/none.sock" --points "$WORK/sparse.csv" -o "$WORK/sparse-out.csv" 2>"$WORK/err" || rc=$?
+[ "$rc" -eq 1 ] && grep -q "1 of the 2x2x2 box's 8 points are missing (first: i,j,k = 1,0,1)" "$WORK/err" \
+    || fail "sparse points file: exit $rc, $(cat "$WORK/err")"
+[ ! -e "$WORK/sparse-out.csv.partial" ] || fail "sparse points file left a journal"
+
+# SIGTERM while waiting for the first pose (a daemon that sends none) is "stopped", exit 3.
+# (SIGTERM: this script's background jobs start with SIGINT ignored, and it stays ignored.)
+python3 - "$WORK/mute.sock" <<'PY' &
+import socket, sys, time
+s = socket.socket(socket.AF_UNIX); s.bind(sys.argv[1]); s.listen(1)
+c, _ = s.accept(); time.sleep(5)
+PY
+EXTRA_PIDS="$EXTRA_PIDS $!"
+for _ in $(seq 100); do [ -S "$WORK/mute.sock" ] && break; sleep 0.05; done
+"$ACQ" test --unix "$WORK/mute.sock" --points 3 --grid 2x2x2 --spacing 1 -o "$WORK/mute.csv" 2>"$WORK/err" &
+acq=$!
+sleep 0.5
+kill -TERM "$acq"
+rc=0; wait "$acq" || rc=$?
+[ "$rc" -eq 3 ] && grep -q "stopped before the first pose" "$WORK/err" || fail "SIGTERM before a pose: exit $rc, $(cat "$WORK/err")"
 echo "PASS"

@@ -401,5 +401,10 @@ stop
 printf 'quit\n' | timeout 10 "$SIM" serve clean --stdin-control >"$TMP/q.out" 2>"$TMP/q.err" ||
     fail "quit via --stdin-control"
 grep -q '^/dev/pts/' "$TMP/q.out" || fail "stdin-control run printed no port"
+# a truth log that cannot be written: served anyway, said once, exit status 1
+rc=0
+printf 'quit\n' | timeout 10 "$SIM" serve clean --stdin-control --truth-log /dev/full >/dev/null 2>"$TMP/full.err" || rc=$?
+[ "$rc" -eq 1 ] || fail "unwritable truth log: exit $rc"
+[ "$(grep -c -- '--truth-log /dev/full' "$TMP/full.err")" -eq 1 ] || fail "truth log error: $(cat "$TMP/full.err")"
 
 echo "test_sim_serve: ok"

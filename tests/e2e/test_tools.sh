@@ -297,6 +297,16 @@ grep -q "/dev/fd/9: Bad file descriptor" "$T/err" || fail "closed descriptor: $(
 cmp -s "$T/dash.csv" "$T/small.out" && [ ! -e "$T/-" ] || fail "-o - is not standard output"
 ok output-targets
 
+# A result that cannot be written to standard output is an error in every mode of tcal-eval.
+for mode in "" "--compare" "--dump levels"; do
+    # shellcheck disable=SC2086
+    "$BIN/tcal-eval" $mode "$T/cal.tcal" "$T/test.csv" >/dev/full 2>"$T/err"; rc=$?
+    [ $rc -eq 1 ] && grep -q "write error on standard output" "$T/err" || fail "tcal-eval $mode >/dev/full: exit $rc"
+done
+"$BIN/tcal-eval" --dump-grid "$T/cal.tcal" >/dev/full 2>"$T/err"; rc=$?
+[ $rc -eq 1 ] || fail "tcal-eval --dump-grid >/dev/full: exit $rc"
+ok eval-output-errors
+
 # ---- usage ----
 for t in tcal-build tcal-eval tcal-apply; do
     out=$("$BIN/$t" --help 2>/dev/null); rc=$?
@@ -313,6 +323,9 @@ done
 "$BIN/tcal-build" "$T/grid.csv" -o "$T/x.tcal" --tets C >/dev/null 2>&1; rc=$?
 [ $rc -eq 2 ] || fail "tcal-build --tets C exit $rc"
 [ -e "$T/x.tcal" ] && fail "usage error still wrote a blob"
+"$BIN/tcal-build" -q "$T/grid.csv" -o "$T/x.tcal" --max-steps 0 || fail "tcal-build --max-steps 0 (the default) refused"
+"$BIN/tcal-build" --info "$T/x.tcal" | grep -q "^id " || fail "--max-steps 0 blob unreadable"
+rm -f "$T/x.tcal"
 "$BIN/tcal-eval" --max-steps 0 "$T/cal.tcal" "$T/test.csv" >/dev/null 2>&1; rc=$?
 [ $rc -eq 2 ] || fail "tcal-eval --max-steps 0 exit $rc"
 # An empty value (an unset variable in a script) is a usage error naming the option, in every
