@@ -154,8 +154,10 @@ foreach(_sec 1 5 8)
     install(FILES ${_pages} DESTINATION ${CMAKE_INSTALL_MANDIR}/man${_sec})
   endif()
 endforeach()
-install(FILES ${PROJECT_SOURCE_DIR}/etc/trackcald.conf DESTINATION ${CMAKE_INSTALL_SYSCONFDIR})
-install(FILES ${PROJECT_SOURCE_DIR}/etc/trackcald.service DESTINATION lib/systemd/system)
+# The unit and the configuration hold absolute paths: written at install time (cmake/install_etc).
+configure_file(${PROJECT_SOURCE_DIR}/cmake/install_etc.cmake.in ${PROJECT_BINARY_DIR}/install_etc.cmake @ONLY)
+install(SCRIPT ${PROJECT_BINARY_DIR}/install_etc.cmake)
+install(FILES ${PROJECT_SOURCE_DIR}/etc/trackcald.conf DESTINATION ${CMAKE_INSTALL_DATADIR}/trackcal)
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/etc/scenes/ DESTINATION ${CMAKE_INSTALL_DATADIR}/trackcal/scenes)
 install(FILES ${PROJECT_SOURCE_DIR}/proto/PROTOCOL.md ${PROJECT_SOURCE_DIR}/proto/trackcal.lua
   DESTINATION ${CMAKE_INSTALL_DATADIR}/trackcal/protocol)

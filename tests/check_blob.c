@@ -557,6 +557,13 @@ START_TEST(flags_parity_and_lut_size)
     fix_crc(b, len);
     refused_with(b, len, "mesh parity 0 disagrees with tetrahedrization option 2");
 
+    /* Units that are not a unit name (they go into HTML, JSON and STATUS unescaped). */
+    const section *prov = find(s, ns, "PROV", 0);
+    memcpy(b, buf, len);
+    memcpy(b + prov->off + 16 + 128, "<!--", 5);
+    fix_crc(b, len);
+    refused_with(b, len, "units: expected a unit name such as in or mm, got a byte 0x3c");
+
     /* A LUTB section claiming 160x160x150 points (3.84 M: within the builder's 4 M limit, so
      * not "too large") followed by no values: refused before 215 MB are allocated. */
     uint8_t lut[16 + 12 + 48];

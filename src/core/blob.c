@@ -818,6 +818,11 @@ int tc_calib_load(const uint8_t *buf, size_t len, tc_calib **out, tc_provenance 
                 s.pos += sizeof prov.units;
                 prov.source_name[sizeof prov.source_name - 1] = 0;
                 prov.units[sizeof prov.units - 1] = 0;
+                /* Units travel into reports, JSON and STATUS: a name (in, mm, ...) or nothing. */
+                for (const char *u = prov.units; *u && !s.failed; u++)
+                    if (*u < 'a' || *u > 'z')
+                        r_fail(&s, "units: expected a unit name such as in or mm, got a byte 0x%02x",
+                               (unsigned char)*u);
             }
             break;
         case TAG_GRID:

@@ -2,6 +2,7 @@
 #include "io/report.h"
 
 #include "core/tcmath.h"
+#include "io/atomic.h"
 
 #include <errno.h>
 #include <stdio.h>
@@ -465,18 +466,28 @@ static int mkdir_p(const char *dir)
 }
 
 int tc_report_write(const char *dir, const tc_calib *cal, const char *cal_name, const tc_testfile *tf,
-                    const char *test_name, const tc_eval *ev, const char *units, char *err, size_t errlen)
+                    const char *test_name, const tc_eval *ev, const char *units_in, char *err, size_t errlen)
 {
+    /* Units go into the page unescaped in many places: letters only (in, mm, ...), else '?'. */
+    char units[16] = "?";
+    size_t ul = units_in ? strlen(units_in) : 0;
+    int letters = ul > 0 && ul < sizeof units;
+    for (size_t i = 0; letters && i < ul; i++)
+        letters = (units_in[i] >= 'a' && units_in[i] <= 'z') || (units_in[i] >= 'A' && units_in[i] <= 'Z');
+    if (letters)
+        memcpy(units, units_in, ul + 1);
     if (mkdir_p(dir) != 0) {
         snprintf(err, errlen, "%s: cannot create directory: %s", dir, strerror(errno));
         return -1;
     }
-    char path[4096], tmp[4200];
+    char path[4096];
     snprintf(path, sizeof path, "%s/index.html", dir);
-    snprintf(tmp, sizeof tmp, "%s.tmp", path);
-    FILE *f = fopen(tmp, "w");
+    /* Composed in memory, then written atomically (temporary file, fsync, rename). */
+    char *page = NULL;
+    size_t page_len = 0;
+    FILE *f = open_memstream(&page, &page_len);
     if (!f) {
-        snprintf(err, errlen, "%s: %s", tmp, strerror(errno));
+        snprintf(err, errlen, "%s: out of memory", path);
         return -1;
     }
     int dim[3];
@@ -526,14 +537,11 @@ int tc_report_write(const char *dir, const tc_calib *cal, const char *cal_name, 
     fprintf(f, "</div>\n</body></html>\n");
     int bad = ferror(f);
     if (fclose(f) != 0 || bad) {
-        snprintf(err, errlen, "%s: write failed", tmp);
-        remove(tmp);
+        snprintf(err, errlen, "%s: out of memory", path);
+        free(page);
         return -1;
     }
-    if (rename(tmp, path) != 0) {
-        snprintf(err, errlen, "%s: %s", path, strerror(errno));
-        remove(tmp);
-        return -1;
-    }
-    return 0;
+    int rc = tc_atomic_write(path, page, page_len, err, errlen);
+    free(page);
+    return rc;
 }

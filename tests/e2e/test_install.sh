@@ -24,6 +24,20 @@ for f in include/trackcal/client.h include/trackcal/proto.h include/trackcal/cal
          etc/trackcald.conf lib/systemd/system/trackcald.service share/trackcal/protocol/trackcal.lua; do
     [ -e "$P/$f" ] || fail "not installed: $f"
 done
+# The unit names the installed binary and configuration; the drivers its DeviceAllow= needs
+# are loaded at boot; a configuration edited on the system survives a reinstall.
+grep -qx "ExecStart=$P/sbin/trackcald --foreground --config $P/etc/trackcald.conf" \
+    "$P/lib/systemd/system/trackcald.service" || fail "unit: $(grep ExecStart "$P/lib/systemd/system/trackcald.service")"
+grep -qx "usbserial" "$P/lib/modules-load.d/trackcald.conf" || fail "modules-load.d file missing"
+cmp -s "$P/share/trackcal/trackcald.conf" "$SRC/etc/trackcald.conf" || fail "example configuration not in share/trackcal"
+echo "# edited here" >>"$P/etc/trackcald.conf"
+cmake --install "$BUILD" --prefix "$P" >"$WORK/install2.log" 2>&1 || fail "second cmake --install"
+grep -q "^# edited here" "$P/etc/trackcald.conf" || fail "reinstall overwrote the configuration"
+# Prefix /usr (a package build, staged with DESTDIR): the configuration goes to /etc.
+DESTDIR=$WORK/stage cmake --install "$BUILD" --prefix /usr >"$WORK/install3.log" 2>&1 || fail "DESTDIR install"
+[ -f "$WORK/stage/etc/trackcald.conf" ] && [ ! -e "$WORK/stage/usr/etc" ] || fail "prefix /usr: configuration not in /etc"
+grep -qx "ExecStart=/usr/sbin/trackcald --foreground --config /etc/trackcald.conf" \
+    "$WORK/stage/usr/lib/systemd/system/trackcald.service" || fail "prefix /usr: unit paths"
 # Self-contained client library: the codec is inside, and the .so exports only tcc_*/tcw_*.
 nm --defined-only "$P/lib/libtrackcal-client.a" | grep -q " T tcw_decode$" || fail "static lib lacks the codec"
 exported=$(nm -D --defined-only "$P/lib/libtrackcal-client.so" | awk '$2 == "T" {print $3}')
