@@ -158,7 +158,8 @@ START_TEST(test_tty_roundtrip_lock_rts)
 
     /* flush_input discards what arrived */
     ck_assert_int_eq(write(m, "junk", 4), 4);
-    usleep(20000);
+    struct pollfd jp = {.fd = tct_fd(p), .events = POLLIN}; /* arrived (a kernel worker delivers it) */
+    ck_assert_int_eq(poll(&jp, 1, 2000), 1);
     ck_assert_int_eq(tct_flush_input(p), TCT_OK);
     ck_assert_int_eq(tct_read(p, b, sizeof(b)), 0);
 
@@ -292,7 +293,9 @@ static int serialport_child(void)
     }
     if (write(m, "xyz", 3) != 3)
         return 10;
-    usleep(20000);
+    struct pollfd xp = {.fd = tct_fd(p), .events = POLLIN};
+    if (poll(&xp, 1, 2000) != 1)
+        return 16;
     uint8_t b[8];
     if (tct_flush_input(p) != TCT_OK || tct_read(p, b, sizeof(b)) != 0) {
         fprintf(stderr, "child: flush_input did not discard\n");

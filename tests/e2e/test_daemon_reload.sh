@@ -32,7 +32,11 @@ wait_for_log "calibration reload failed, keeping calibration $id_a"
 # Truncated file: same.
 head -c 1000 "$WORK/a.tcal" >"$WORK/cal.tcal"
 kill -HUP "$DAEMON_PID"
-wait_for_log "reload failed.*" 
+for _ in $(seq 100); do # the second failure line, not the first one again
+    [ "$(grep -c 'calibration reload failed' "$WORK/daemon.log")" -ge 2 ] && break
+    sleep 0.05
+done
+[ "$(grep -c 'calibration reload failed' "$WORK/daemon.log")" -eq 2 ] || fail "truncated blob: no second failure line"
 out=$($PY unix "$SOCK" --seconds 0.5 --min-poses 30 --expect-calib "$id_a") || fail "after truncated reload: $out"
 
 # A good new file via RELOAD on the socket: the new id shows up.

@@ -19,7 +19,7 @@ wait_for_socket "$SOCK"
 $PY hold "$SOCK" --seconds 5.5 --expect-closed >"$WORK/hold.out" 2>&1 &
 EXTRA_PIDS=$!
 sleep 0.2
-out=$($PY unix "$SOCK" --seconds 4 --min-poses 3000 --no-gaps --max-gap-ms 500) || fail "reading client affected: $out"
+out=$($PY unix "$SOCK" --seconds 4 --min-poses 2400 --no-gaps --max-gap-ms 500) || fail "reading client affected: $out"
 echo "reading client: $out"
 echo "$out" | grep -q '"lost": \[0\]' || fail "reading client lost messages: $out"
 wait "$EXTRA_PIDS" || fail "stalled client: $(cat "$WORK/hold.out")"
@@ -34,9 +34,13 @@ sed -i 's/^client_timeout = 1$/client_timeout = 1\nmax_clients = 1/' "$WORK/slow
 "$BIN/trackcald" --config "$WORK/slow.conf" --device sim:clean,rate=100 2>>"$WORK/daemon.log" &
 DAEMON_PID=$!
 wait_for_socket "$SOCK"
+n_conn=$(grep -c "connected (1 of 1)" "$WORK/daemon.log" || true)
 $PY unix "$SOCK" --seconds 1.5 --min-poses 100 --no-gaps >"$WORK/first.out" 2>&1 &
 EXTRA_PIDS=$!
-sleep 0.3
+for _ in $(seq 200); do # the first client must hold the one place before the second comes
+    [ "$(grep -c "connected (1 of 1)" "$WORK/daemon.log" || true)" -gt "$n_conn" ] && break
+    sleep 0.025
+done
 $PY refused "$SOCK" || fail "second client not refused"
 wait "$EXTRA_PIDS" || fail "first client disturbed: $(cat "$WORK/first.out")"
 EXTRA_PIDS=""

@@ -60,7 +60,8 @@ if ip route get 239.255.42.1 >/dev/null 2>&1; then
     printf '[unix]\nsocket = none\n[udp]\nlisten = none\nmulticast = 239.255.42.1:%s\n' "$MPORT" >"$WORK/mc.conf"
     "$BIN/trackcald" --config "$WORK/mc.conf" --device sim:clean,rate=50 2>>"$WORK/daemon.log" &
     DAEMON_PID=$!
-    out=$($PY mcast 239.255.42.1 "$MPORT" --seconds 1.5 --min-poses 30 --no-gaps | tail -n 1) || fail "multicast: $out"
+    out=$(set -o pipefail; $PY mcast 239.255.42.1 "$MPORT" --seconds 1.5 --min-poses 30 --no-gaps | tail -n 1) \
+        || fail "multicast: $out"
     echo "multicast: $out"
     stop_daemon
 else

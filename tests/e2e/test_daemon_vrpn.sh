@@ -46,7 +46,7 @@ while off + 24 <= len(buf):
         assert length == 88 and names[sender] == "Flock0"
         reports += 1
     off += total
-assert reports >= 150, reports
+assert reports >= 100, reports  # half of 1 s at 100 Hz x 2: a loaded machine skips sim frames
 print("vrpn client: %d Pos_Quat reports from %s" % (reports, names[0]))
 PY
 

@@ -257,16 +257,22 @@ assert not os.path.exists(os.path.join(t, "bad.out")), "a refused input left an 
 assert not [n for n in os.listdir(t) if ".tmp" in n], "temporary file left"
 # interrupted while writing -o: the temporary file goes, no output appears
 import signal, time
+def started(prefix):  # the temporary output exists: the run is under way
+    for _ in range(500):
+        if [n for n in os.listdir(t) if n.startswith(prefix + ".tmp")] or p.poll() is not None:
+            return
+        time.sleep(0.01)
 p = subprocess.Popen([apply_, os.path.join(t, "cal.tcal"), "-i", os.path.join(t, "big.csv"), "-o",
                       os.path.join(t, "sig.out")])
-time.sleep(0.4)
+started("sig.out")
 p.send_signal(signal.SIGINT)
 assert p.wait() == -signal.SIGINT, "tcal-apply did not die of SIGINT"
 assert not [n for n in os.listdir(t) if n.startswith("sig.out")], "SIGINT left %s" % os.listdir(t)
 # a signal the caller ignores (nohup, a background job) stays ignored: the run completes
 p = subprocess.Popen([apply_, os.path.join(t, "cal.tcal"), "-i", os.path.join(t, "big.csv"), "-o",
                       os.path.join(t, "hup.out")], preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN))
-time.sleep(0.4)
+started("hup.out")
+assert p.poll() is None, "finished before the signal: nothing tested"
 p.send_signal(signal.SIGHUP)
 assert p.wait() == 0, "tcal-apply with SIGHUP ignored exited %d" % p.returncode
 assert open(os.path.join(t, "hup.out")).read() == want, "ignored SIGHUP: output incomplete"

@@ -477,7 +477,7 @@ def test_differential_c_decoder_vs_oracle_through_tcal_listen():
     srv.bind(("127.0.0.1", 0))
     srv.settimeout(5)
     port = srv.getsockname()[1]
-    datagrams, expected = [], []
+    datagrams, expected, upto = [], [], []
     for i in range(1500):
         dg = b""
         for k in range(rng.randint(1, 3)):
@@ -499,6 +499,7 @@ def test_differential_c_decoder_vs_oracle_through_tcal_listen():
             if st == "ok":
                 expected.append(f)
         datagrams.append(dg)
+        upto.append(len(expected))  # poses the oracle accepts from the datagrams so far
     end = fake_pose(0, False)
     end["sensor"] = 65535
     # output to a file, not a pipe: a full pipe would stall tcal-listen and overflow its socket
@@ -513,10 +514,16 @@ def test_differential_c_decoder_vs_oracle_through_tcal_listen():
         while decode(srv.recvfrom(2048)[0])[2].get("type") != 0x0203:
             pass
         srv.sendto(gv.message("SUBSCRIBED", 1, dict(lease_ms=60000, options=1, nonce=nonce)), peer)
+        def rows_out():  # CSV rows tcal-listen has written so far (the header is one line)
+            return os.pread(outf.fileno(), 1 << 24, 0).count(b"\n") - 1
         for i, dg in enumerate(datagrams):
             srv.sendto(dg, peer)
-            if i % 20 == 0:
-                time.sleep(0.002)  # loopback does not drop, but do not outrun the reader
+            # Loopback drops datagrams only when the reader's socket buffer is full, which a
+            # descheduled tcal-listen lets happen: wait for it to catch up every 20 datagrams.
+            if i % 20 == 19 or i == len(datagrams) - 1:
+                deadline = time.monotonic() + 10
+                while rows_out() < upto[i] and time.monotonic() < deadline and proc.poll() is None:
+                    time.sleep(0.002)
         srv.sendto(gv.message("POSE", 99999, end), peer)
         _, err = proc.communicate(timeout=30)
         assert proc.returncode == 0, err

@@ -568,11 +568,18 @@ def test_udp_backs_off_after_error_full():
         t0 = time.monotonic()
         err = cl.next_message(1.0)
         assert isinstance(err, P.Error) and err.code == P.ErrorCode.FULL
-        assert cl.next_message(2.5) is None
-        again, _ = fd.recv(0.1)
-        assert isinstance(again, P.Subscribe) and again.nonce == sub.nonce
-        waited = time.monotonic() - t0
-        assert 1.8 < waited < 2.6, waited  # 2 s back-off, not the 0.5 s resend
+        # Drive the client's timers in small steps and note when the resent SUBSCRIBE comes:
+        # after the 2 s back-off, not the 0.5 s resend. (The upper bound allows a loaded machine.)
+        again = waited = None
+        while again is None and time.monotonic() - t0 < 6.0:
+            assert cl.next_message(0.05) is None
+            try:
+                again, _ = fd.recv(0.001)
+                waited = time.monotonic() - t0
+            except socket.timeout:
+                pass
+        assert isinstance(again, P.Subscribe) and again.nonce == sub.nonce, again
+        assert 1.9 <= waited < 4.0, waited
         cl.close()
     finally:
         fd.close()

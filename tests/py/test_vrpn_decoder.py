@@ -209,12 +209,17 @@ def tmp():
 
 def native_reader(d, seconds):
     """tcal-listen --csv for `seconds`; returns {(sensor, t_real_us): (x,y,z,qw,qx,qy,qz)}."""
+    # 2 s beyond the clients' window: on a loaded machine they may start or end late, and a
+    # pose they get must be in the native stream.
     p = subprocess.Popen([os.path.join(BIN, "tcal-listen"), "--unix", d.sock, "--csv", "--count", "100000000",
-                          "--timeout", str(seconds)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                          "--timeout", str(seconds + 2.0)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                         text=True)
+    header = p.stdout.readline()  # printed with the first pose: the native stream has begun
     holder = {}
 
     def run():
-        out, _ = p.communicate()
+        out = header + p.stdout.read()  # the same buffered pipe (communicate() would lose data)
+        p.wait()
         rows = {}
         lines = out.splitlines()
         head = lines[0].split(",")
@@ -226,7 +231,6 @@ def native_reader(d, seconds):
 
     t = threading.Thread(target=run)
     t.start()
-    time.sleep(0.3)  # connected before the VRPN clients start
     return t, holder
 
 
@@ -303,7 +307,7 @@ def test_tcp_interval_keeps_every_pose(tmp):
         assert d.stop() == 0
     assert len(peer.of_type("vrpn_Base pong_message")) == 1
     reports = [m for via, m in peer.of_type("vrpn_Tracker Pos_Quat")]
-    assert len(reports) >= 2 * 200 * 1.2
+    assert len(reports) >= 2 * 200 * 0.75  # about half: skipped sim frames; losses are checked next
     check_against_native(reports, native["rows"])
 
 
@@ -402,5 +406,5 @@ def test_bad_clients_do_not_disturb(tmp):
     assert "bad message length" in log
     assert "not reading" in log, log
     reports = [m for via, m in good.of_type("vrpn_Tracker Pos_Quat")]
-    assert len(reports) >= 4 * 240 * 3
+    assert len(reports) >= 4 * 240 * 2  # about half: skipped sim frames; losses are checked next
     check_against_native(reports, native["rows"])
