@@ -229,25 +229,6 @@ int tct_set_low_latency(tct_port *p, int on, char *err, size_t errlen)
     return TCT_OK;
 }
 
-int tct_parse_latency_timer(const char *text, size_t len)
-{
-    if (!text)
-        return -1;
-    size_t i = 0;
-    int v = 0;
-    while (i < len && text[i] >= '0' && text[i] <= '9') {
-        v = v * 10 + (text[i] - '0');
-        if (v > 255)
-            return -1;
-        i++;
-    }
-    if (i == 0)
-        return -1;
-    if (i < len && text[i] == '\n')
-        i++;
-    return i == len ? v : -1;
-}
-
 int tct_latency_timer_ms(const char *path, const char *sysroot)
 {
     if (!path)

@@ -1,12 +1,14 @@
 /*
  * fuzz_devspec — the --device SPEC parser (tcd_device_spec_parse) and the small
- * string parsers beside it (HOST:PORT, CIDR, log level, solver) on hostile strings.
+ * string parsers beside it (HOST:PORT, CIDR, log level, solver) on hostile strings, and the
+ * serial port's sysfs latency_timer text (tct_parse_latency_timer).
  *
  * On success the spec is in range and format -> parse -> format is a fixed point.
  */
 #include "fuzz_common.h"
 
 #include "daemon/config.h"
+#include "transport/transport.h"
 #ifndef TRACKCAL_LIBFUZZER
 /* The daemon is not a library: the replay build compiles its parser in, as
  * tests/check_config.c does. (The libFuzzer build links it from ../../src.) */
@@ -60,5 +62,20 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     int sv = tcd_parse_solver(s);
     FUZZ_CHECK(sv == -1 || sv == 0 || sv == 1);
     free(s);
+
+    /* latency_timer text: a number only for decimal digits with at most one final LF, and
+     * then their value, 0..255. */
+    int lt = tct_parse_latency_timer((const char *)data, size);
+    if (lt >= 0) {
+        size_t n = data[size - 1] == '\n' ? size - 1 : size;
+        FUZZ_CHECK(lt <= 255 && n > 0);
+        int v = 0;
+        for (size_t i = 0; i < n; i++) {
+            FUZZ_CHECK(data[i] >= '0' && data[i] <= '9');
+            v = v * 10 + (data[i] - '0');
+            FUZZ_CHECK(v <= 255);
+        }
+        FUZZ_CHECK(v == lt);
+    }
     return 0;
 }
