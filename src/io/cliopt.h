@@ -22,6 +22,17 @@ static inline int tc_cli_empty_value(const char *prog, int c, const struct optio
     return 1;
 }
 
+/* After writing results to standard output: 1 and "PROG: write error on standard output" if
+ * a write failed (a full disk, /dev/full, a closed pipe), else 0. A short output is not a
+ * success. */
+static inline int tc_cli_stdout_failed(const char *prog)
+{
+    if (fflush(stdout) == 0 && !ferror(stdout))
+        return 0;
+    fprintf(stderr, "%s: write error on standard output\n", prog);
+    return 1;
+}
+
 /* Install handler for sig, unless the caller ignores sig (nohup; a background job of a
  * script, which the shell starts with SIGINT ignored): that choice is the caller's. */
 static inline void tc_cli_catch_signal(int sig, void (*handler)(int))

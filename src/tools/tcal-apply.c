@@ -367,8 +367,7 @@ int main(int argc, char **argv)
             fprintf(stderr, "tcal-apply: %s\n", err);
             goto out;
         }
-    } else if (fflush(stdout) != 0 || ferror(stdout)) {
-        fprintf(stderr, "tcal-apply: write error on standard output\n");
+    } else if (tc_cli_stdout_failed("tcal-apply")) {
         goto out;
     }
     rc = 0;

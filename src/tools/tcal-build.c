@@ -165,11 +165,7 @@ static int info(const char *path)
            tc_calib_select_reason(cal)[0] ? " (selected: " : " (not selected)", tc_calib_select_reason(cal),
            tc_calib_select_reason(cal)[0] ? ")" : "");
     tc_calib_destroy(cal);
-    if (fflush(stdout) != 0 || ferror(stdout)) {
-        fprintf(stderr, "tcal-build: write error on standard output\n");
-        return EXIT_DATA;
-    }
-    return 0;
+    return tc_cli_stdout_failed("tcal-build") ? EXIT_DATA : 0;
 }
 
 int main(int argc, char **argv)

@@ -151,16 +151,8 @@ static int dump_grid(const tc_calib *cal)
     return 0;
 }
 
-/* Exit status after writing results to standard output: a write that failed (a full disk,
- * /dev/full, a closed pipe) is an error, not a success with a short output. */
-static int stdout_status(int status)
-{
-    if (fflush(stdout) != 0 || ferror(stdout)) {
-        fprintf(stderr, "tcal-eval: write error on standard output\n");
-        return EXIT_DATA;
-    }
-    return status;
-}
+/* Exit status after writing results to standard output (io/cliopt.h). */
+static int stdout_status(int status) { return tc_cli_stdout_failed("tcal-eval") ? EXIT_DATA : status; }
 
 int main(int argc, char **argv)
 {
