@@ -34,7 +34,7 @@ static void usage(FILE *f)
             "      --shell-scale S      shell thickness in cells (default 1)\n"
             "      --end not-a-knot|natural   spline end condition (default not-a-knot)\n"
             "      --solver newton|simplex    default level-3 inverse (default newton)\n"
-            "      --max-steps N        default step cap of the level-3 inverse\n"
+            "      --max-steps N        default step cap of the level-3 inverse (0: the solver's)\n"
             "      --position spline|affine|trilinear   level-3 position correction\n"
             "      --orientation tricubic|trilinear     level-3 orientation correction\n"
             "      --models LIST|all    extra correction models, comma-separated: levels, rbf-mq,\n"
