@@ -161,8 +161,12 @@ while [ $runs -lt 12 ]; do
         || fail "kill run $runs: $out"
     jget "$out" '"\n".join(d["accepted_ijk"])' | sed '/^$/d' >>"$WORK/accepted.txt"
     if [ "$(jget "$out" 'd["killed"]')" = True ]; then
-        if [ ! -f "$KG.partial" ]; then   # killed before the journal existed: start again
-            [ -z "$resume" ] || fail "killed, and the journal is gone"
+        if [ ! -f "$KG.partial" ]; then
+            # The kill came after the run wrote the grid and removed its journal, before it
+            # exited: the grid is complete (checked below like any other ending).
+            if [ -f "$KG" ]; then final_exit=0; echo "kill run $runs: landed after completion"; break; fi
+            # killed before the journal existed: start again
+            [ -z "$resume" ] || fail "killed, and the journal is gone ($out)"
             continue
         fi
         # every point reported ACCEPTED is in the journal
