@@ -1,5 +1,4 @@
 /* out_igtl — OpenIGTLink TRANSFORM server. Wire format: proto/igtl_wire. */
-#define _GNU_SOURCE /* accept4 */
 #include "daemon/out_igtl.h"
 
 #include "core/tcmath.h"
@@ -7,100 +6,49 @@
 #include "daemon/out_tcp.h"
 #include "proto/igtl_wire.h"
 
-#include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/socket.h>
-#include <unistd.h>
 
 typedef struct {
-    int fd;
-    unsigned id;
-    struct sockaddr_in peer;
-    tcd_outq out;
+    tcd_tcpclient base;          /* first: the set's part */
     uint8_t hdr[IGW_HEADER_LEN]; /* the header being read */
     size_t hdr_len;
     uint64_t skip;               /* body bytes still to discard */
     uint64_t transforms, ignored;
-    int64_t last_write_ns;       /* igtl_interval */
-    int dead;
-    int pfd_index;
 } gclient;
 
 struct tcd_igtlout {
     tcd_daemon *d;
-    int64_t interval_ns;         /* igtl_interval */
-    int lfd;
-    gclient **clients;
-    int nclients, max_clients;
-    unsigned next_id;
-    tcd_accept_rest rest;        /* accept() out of descriptors */
+    tcd_tcpset set;
     char names[TCD_BATCH_MAX][IGW_DEVICE_LEN + 1]; /* device name of sensor i+1 */
     uint8_t frame[TCD_BATCH_MAX * IGW_TRANSFORM_MSG_LEN];
     int warned_units;
 };
 
-static void client_close(gclient *c, const char *why)
+static void describe(const tcd_tcpclient *b, char *buf, size_t len)
 {
-    if (c->dead)
-        return;
-    char who[48];
-    tcd_peer_name(&c->peer, who, sizeof who);
-    tcd_info("igtl client %u (%s): %s (%llu transforms sent, %llu messages ignored)", c->id, who, why,
-             (unsigned long long)c->transforms, (unsigned long long)c->ignored);
-    close(c->fd);
-    c->fd = -1;
-    c->dead = 1;
-}
-
-static void client_free(gclient *c)
-{
-    if (c->fd >= 0)
-        close(c->fd);
-    tcd_outq_fini(&c->out);
-    free(c);
-}
-
-static void reap(tcd_igtlout *g)
-{
-    for (int i = 0; i < g->nclients;) {
-        if (g->clients[i]->dead) {
-            client_free(g->clients[i]);
-            g->clients[i] = g->clients[--g->nclients];
-        } else {
-            i++;
-        }
-    }
-}
-
-static void client_flush(gclient *c)
-{
-    if (!c->dead && tcd_outq_flush(&c->out, c->fd) < 0) {
-        char why[96];
-        snprintf(why, sizeof why, "write failed: %s", strerror(errno));
-        client_close(c, why);
-    }
+    const gclient *c = (const gclient *)b;
+    snprintf(buf, len, "%llu transforms sent, %llu messages ignored", (unsigned long long)c->transforms,
+             (unsigned long long)c->ignored);
 }
 
 int tcd_igtlout_create(tcd_daemon *d, tcd_igtlout **out_g, char *err, size_t errlen)
 {
     const tcd_config *cfg = &d->cfg;
     tcd_igtlout *g = calloc(1, sizeof *g);
-    if (!g || !(g->clients = calloc((size_t)cfg->igtl_max_clients, sizeof *g->clients))) {
-        free(g);
+    if (!g) {
         snprintf(err, errlen, "igtl: out of memory");
         return -1;
     }
     g->d = d;
-    g->max_clients = cfg->igtl_max_clients;
-    g->interval_ns = (int64_t)cfg->igtl_interval_ms * 1000000;
+    g->set.what = "igtl";
+    g->set.client_size = sizeof(gclient);
+    g->set.describe = describe;
     for (int i = 0; i < TCD_BATCH_MAX; i++)
         tcd_igtl_device_name(cfg, i + 1, g->names[i], sizeof g->names[i]);
-    char why[200];
-    if (tcd_tcp_listen(cfg->igtl_host, cfg->igtl_port, &g->lfd, why, sizeof why) < 0) {
-        snprintf(err, errlen, "igtl: %s", why);
-        free(g->clients);
+    if (tcd_tcpset_init(&g->set, cfg, cfg->igtl_host, cfg->igtl_port, cfg->igtl_max_clients,
+                        (int64_t)cfg->igtl_interval_ms * 1000000, err, errlen) < 0) {
         free(g);
         return -1;
     }
@@ -112,26 +60,22 @@ void tcd_igtlout_destroy(tcd_igtlout *g)
 {
     if (!g)
         return;
-    for (int i = 0; i < g->nclients; i++)
-        client_free(g->clients[i]);
-    if (g->lfd >= 0)
-        close(g->lfd);
-    free(g->clients);
+    tcd_tcpset_fini(&g->set);
     free(g);
 }
 
-int tcd_igtlout_nclients(const tcd_igtlout *g) { return g ? g->nclients : 0; }
-int tcd_igtlout_max_pollfds(const tcd_igtlout *g) { return g ? 1 + g->max_clients : 0; }
+int tcd_igtlout_nclients(const tcd_igtlout *g) { return g ? g->set.nclients : 0; }
+int tcd_igtlout_max_pollfds(const tcd_igtlout *g) { return g ? 1 + g->set.max_clients : 0; }
 
 int tcd_igtlout_pollfds(tcd_igtlout *g, struct pollfd *pfd, int max)
 {
-    reap(g);
+    tcd_tcpset_reap(&g->set);
     if (max < 1)
         return 0;
     int n = 0;
-    pfd[n++] = (struct pollfd){.fd = g->lfd, .events = g->nclients < g->max_clients ? tcd_accept_events(&g->rest) : 0};
-    for (int i = 0; i < g->nclients; i++) {
-        gclient *c = g->clients[i];
+    pfd[n++] = tcd_tcpset_listen_pollfd(&g->set);
+    for (int i = 0; i < g->set.nclients; i++) {
+        tcd_tcpclient *c = g->set.clients[i];
         c->pfd_index = -1;
         if (n < max) {
             c->pfd_index = n;
@@ -143,27 +87,13 @@ int tcd_igtlout_pollfds(tcd_igtlout *g, struct pollfd *pfd, int max)
 
 /* Client input: whole headers are checked, bodies skipped unread. Requests (GET_TRANSFORM,
  * STT_TDATA, ...) are ignored: every client gets the stream anyway. */
-static void client_readable(gclient *c)
+static void client_readable(tcd_igtlout *g, gclient *c)
 {
-    for (int budget = 0; budget < 16 && !c->dead; budget++) {
+    for (int budget = 0; budget < 16 && !c->base.dead; budget++) {
         uint8_t buf[4096];
-        ssize_t r = recv(c->fd, buf, sizeof buf, MSG_DONTWAIT);
-        if (r == 0) {
-            client_close(c, "disconnected");
+        ssize_t r = tcd_tcpset_recv(&g->set, &c->base, buf, sizeof buf);
+        if (r <= 0)
             return;
-        }
-        if (r < 0) {
-            if (errno == EINTR)
-                continue;
-            if (errno == ECONNRESET) {
-                client_close(c, "disconnected (reset)");
-            } else if (errno != EAGAIN && errno != EWOULDBLOCK) {
-                char why[96];
-                snprintf(why, sizeof why, "read failed: %s", strerror(errno));
-                client_close(c, why);
-            }
-            return;
-        }
         size_t off = 0;
         while (off < (size_t)r) {
             if (c->skip) {
@@ -185,10 +115,10 @@ static void client_readable(gclient *c)
             if (rc != IGW_OK) {
                 char why[96];
                 snprintf(why, sizeof why, "not OpenIGTLink (%s)", igw_strerror(rc));
-                client_close(c, why);
+                tcd_tcpset_close(&g->set, &c->base, why);
                 return;
             }
-            tcd_debug("igtl client %u: %s '%s' (%llu bytes) ignored", c->id, h.type, h.device,
+            tcd_debug("igtl client %u: %s '%s' (%llu bytes) ignored", c->base.id, h.type, h.device,
                       (unsigned long long)h.body_size);
             c->ignored++;
             c->skip = h.body_size;
@@ -199,75 +129,41 @@ static void client_readable(gclient *c)
 
 static void accept_clients(tcd_igtlout *g, int64_t now_ns)
 {
-    while (g->nclients < g->max_clients) {
-        struct sockaddr_in peer;
-        socklen_t pl = sizeof peer;
-        int fd = accept4(g->lfd, (struct sockaddr *)&peer, &pl, SOCK_NONBLOCK | SOCK_CLOEXEC);
-        if (fd < 0) {
-            tcd_accept_failed(&g->rest, errno, "igtl", now_ns);
+    struct sockaddr_in peer;
+    int fd;
+    while ((fd = tcd_tcpset_accept(&g->set, now_ns, &peer)) >= 0) {
+        tcd_tcpclient *c = tcd_tcpset_add(&g->set, fd, &peer);
+        if (!c)
             return;
-        }
-        tcd_accept_ok(&g->rest, "igtl");
         char who[48];
         tcd_peer_name(&peer, who, sizeof who);
-        if (pl < sizeof peer || peer.sin_family != AF_INET || !tcd_peer_allowed(&g->d->cfg, &peer)) {
-            tcd_debug("igtl: refused connection from %s (not an allowed network)", who);
-            close(fd);
-            continue;
-        }
-        gclient *c = calloc(1, sizeof *c);
-        if (!c || tcd_outq_init(&c->out, (size_t)g->d->cfg.client_buffer) < 0) {
-            free(c);
-            close(fd);
-            tcd_err("igtl: out of memory for a client");
-            return;
-        }
-        tcd_tcp_client_setup(fd);
-        c->fd = fd;
-        c->id = ++g->next_id;
-        c->peer = peer;
-        c->pfd_index = -1;
-        g->clients[g->nclients++] = c;
-        tcd_info("igtl client %u (%s) connected (%d of %d)", c->id, who, g->nclients, g->max_clients);
+        tcd_info("igtl client %u (%s) connected (%d of %d)", c->id, who, g->set.nclients, g->set.max_clients);
     }
 }
 
-int64_t tcd_igtlout_deadline(const tcd_igtlout *g)
-{
-    int64_t t = INT64_MAX;
-    for (int i = 0; g && g->interval_ns && i < g->nclients; i++) {
-        const gclient *c = g->clients[i];
-        /* backstop only: held-back transforms normally go out with the next frame */
-        if (!c->dead && c->out.len && c->last_write_ns + 2 * g->interval_ns < t)
-            t = c->last_write_ns + 2 * g->interval_ns;
-    }
-    return t;
-}
+int64_t tcd_igtlout_deadline(const tcd_igtlout *g) { return g ? tcd_tcpset_deadline(&g->set) : INT64_MAX; }
 
 void tcd_igtlout_dispatch(tcd_igtlout *g, const struct pollfd *pfd, int n, int64_t now_ns)
 {
-    for (int i = 0; i < g->nclients; i++) {
-        gclient *c = g->clients[i];
-        if (!c->dead && g->interval_ns && c->out.len && now_ns >= c->last_write_ns + 2 * g->interval_ns) {
-            c->last_write_ns = now_ns;
-            client_flush(c); /* transforms held back by igtl_interval */
-        }
-        int k = c->pfd_index;
-        if (c->dead || k < 1 || k >= n || pfd[k].fd != c->fd || !pfd[k].revents)
+    for (int i = 0; i < g->set.nclients; i++) {
+        gclient *c = (gclient *)g->set.clients[i];
+        tcd_tcpset_flush_held(&g->set, &c->base, now_ns); /* transforms held back by igtl_interval */
+        int k = c->base.pfd_index;
+        if (c->base.dead || k < 1 || k >= n || pfd[k].fd != c->base.fd || !pfd[k].revents)
             continue;
         if (pfd[k].revents & (POLLIN | POLLERR | POLLHUP))
-            client_readable(c);
-        if (!c->dead && (pfd[k].revents & POLLOUT))
-            client_flush(c);
+            client_readable(g, c);
+        if (pfd[k].revents & POLLOUT)
+            tcd_tcpset_flush(&g->set, &c->base);
     }
     if (n >= 1 && (pfd[0].revents & POLLIN))
         accept_clients(g, now_ns);
-    reap(g);
+    tcd_tcpset_reap(&g->set);
 }
 
 void tcd_igtlout_frame(tcd_igtlout *g, const tcw_pose *poses, int n)
 {
-    if (g->nclients == 0 || n <= 0)
+    if (g->set.nclients == 0 || n <= 0)
         return;
     double from = tcd_units_metres(g->d->cal.units);
     if (from < 0) {
@@ -297,19 +193,12 @@ void tcd_igtlout_frame(tcd_igtlout *g, const tcw_pose *poses, int n)
             break;
         used += len;
     }
-    for (int i = 0; i < g->nclients; i++) {
-        gclient *c = g->clients[i];
-        if (c->dead)
+    for (int i = 0; i < g->set.nclients; i++) {
+        gclient *c = (gclient *)g->set.clients[i];
+        if (c->base.dead)
             continue;
-        if (tcd_outq_put(&c->out, g->frame, used) < 0) {
-            client_close(c, "disconnected: not reading (queue full)");
-            continue;
-        }
-        c->transforms += (uint64_t)n;
-        int64_t t = poses[0].t_mono_ns;
-        if (!g->interval_ns || t - c->last_write_ns >= g->interval_ns) {
-            c->last_write_ns = t;
-            client_flush(c);
-        }
+        tcd_tcpset_frame(&g->set, &c->base, g->frame, used, poses[0].t_mono_ns);
+        if (!c->base.dead)
+            c->transforms += (uint64_t)n;
     }
 }

@@ -25,13 +25,10 @@ static const char *const type_names[NTYPES] = {VRW_TYPE_POS_QUAT, VRW_TYPE_PONG,
 enum vstate { VC_CONNECTING, VC_COOKIE, VC_RUN };
 
 typedef struct {
-    int fd;
-    unsigned id;
+    tcd_tcpclient base;        /* first: the set's part */
     int state;                 /* enum vstate */
     int lobbed;                /* we connected back after a UDP lob */
-    struct sockaddr_in peer;
     int64_t deadline_ns;       /* handshake timeout; 0 once running */
-    tcd_outq out;
     uint8_t *in;               /* unparsed input, in_len bytes */
     size_t in_len;
     int32_t ping_type;         /* the client's id for "vrpn_Base ping_message", -1 = none */
@@ -39,19 +36,12 @@ typedef struct {
     struct sockaddr_in udp_to; /* sin_port 0 = no UDP: Pos_Quat goes over TCP */
     uint64_t poses, pongs;
     uint64_t udp_lost;         /* reports whose datagram the kernel refused */
-    int64_t last_write_ns;     /* TCP-path reports: last flush (vrpn_tcp_interval) */
-    int dead;
-    int pfd_index;             /* slot in the last pollfds() slice, -1 = none */
 } vclient;
 
 struct tcd_vrpnout {
     tcd_daemon *d;
-    int64_t interval_ns;       /* vrpn_tcp_interval */
-    int lfd, ufd;
-    vclient **clients;
-    int nclients, max_clients;
-    unsigned next_id;
-    tcd_accept_rest rest;      /* accept() out of descriptors */
+    tcd_tcpset set;
+    int ufd;                   /* lobs in, Pos_Quat datagrams out */
     uint32_t seq;
     uint8_t frame[TCD_BATCH_MAX * VRW_POS_QUAT_MSG_LEN];
     int warned_units;
@@ -60,59 +50,18 @@ struct tcd_vrpnout {
 static uint32_t sec_of(int64_t ns) { return (uint32_t)(ns / 1000000000); }
 static uint32_t usec_of(int64_t ns) { return (uint32_t)(ns % 1000000000 / 1000); }
 
-static void client_close(vclient *c, const char *why)
+static void describe(const tcd_tcpclient *b, char *buf, size_t len)
 {
-    if (c->dead)
-        return;
-    char who[48];
-    tcd_peer_name(&c->peer, who, sizeof who);
-    tcd_info("vrpn client %u (%s): %s (%llu poses sent, %llu lost over UDP)", c->id, who, why,
-             (unsigned long long)c->poses, (unsigned long long)c->udp_lost);
-    close(c->fd);
-    c->fd = -1;
-    c->dead = 1;
+    const vclient *c = (const vclient *)b;
+    snprintf(buf, len, "%llu poses sent, %llu lost over UDP", (unsigned long long)c->poses,
+             (unsigned long long)c->udp_lost);
 }
 
-static void client_free(vclient *c)
-{
-    if (c->fd >= 0)
-        close(c->fd);
-    tcd_outq_fini(&c->out);
-    free(c->in);
-    free(c);
-}
+static void fini_client(tcd_tcpclient *b) { free(((vclient *)b)->in); }
 
-static void reap(tcd_vrpnout *v)
-{
-    for (int i = 0; i < v->nclients;) {
-        if (v->clients[i]->dead) {
-            client_free(v->clients[i]);
-            v->clients[i] = v->clients[--v->nclients];
-        } else {
-            i++;
-        }
-    }
-}
-
-/* Queue bytes for a client; a full queue means it is not reading: drop it. */
-static void client_put(vclient *c, const uint8_t *b, size_t n)
-{
-    if (c->dead)
-        return;
-    if (tcd_outq_put(&c->out, b, n) < 0) {
-        client_close(c, "disconnected: not reading (queue full)");
-        return;
-    }
-}
-
-static void client_flush(vclient *c)
-{
-    if (!c->dead && tcd_outq_flush(&c->out, c->fd) < 0) {
-        char why[96];
-        snprintf(why, sizeof why, "write failed: %s", strerror(errno));
-        client_close(c, why);
-    }
-}
+static void client_close(tcd_vrpnout *v, vclient *c, const char *why) { tcd_tcpset_close(&v->set, &c->base, why); }
+static void client_put(tcd_vrpnout *v, vclient *c, const uint8_t *b, size_t n) { tcd_tcpset_put(&v->set, &c->base, b, n); }
+static void client_flush(tcd_vrpnout *v, vclient *c) { tcd_tcpset_flush(&v->set, &c->base); }
 
 /* Our half of the handshake: cookie, then the names of our sender and types. */
 static void send_greeting(tcd_vrpnout *v, vclient *c)
@@ -128,31 +77,28 @@ static void send_greeting(tcd_vrpnout *v, vclient *c)
         if (vrw_encode_description(buf + used, sizeof buf - used, VRW_TYPE_DESCRIPTION, t, type_names[t], sec_of(now),
                                    usec_of(now), &len) == VRW_OK)
             used += len;
-    client_put(c, buf, used);
-    client_flush(c);
+    client_put(v, c, buf, used);
+    client_flush(v, c);
 }
 
 static vclient *client_new(tcd_vrpnout *v, int fd, const struct sockaddr_in *peer, int state, int64_t now_ns)
 {
-    vclient *c = calloc(1, sizeof *c);
-    if (!c || tcd_outq_init(&c->out, (size_t)v->d->cfg.client_buffer) < 0 || !(c->in = malloc(IN_CAP))) {
-        if (c)
-            tcd_outq_fini(&c->out);
-        free(c);
+    uint8_t *in = malloc(IN_CAP);
+    if (!in) {
         close(fd);
         tcd_err("vrpn: out of memory for a client");
         return NULL;
     }
-    tcd_tcp_client_setup(fd);
-    c->fd = fd;
-    c->id = ++v->next_id;
+    vclient *c = (vclient *)tcd_tcpset_add(&v->set, fd, peer);
+    if (!c) {
+        free(in);
+        return NULL;
+    }
+    c->in = in;
     c->state = state;
-    c->peer = *peer;
     c->deadline_ns = now_ns + HANDSHAKE_NS;
     c->ping_type = -1;
     c->tracker_sender = -1;
-    c->pfd_index = -1;
-    v->clients[v->nclients++] = c;
     return c;
 }
 
@@ -160,19 +106,20 @@ int tcd_vrpnout_create(tcd_daemon *d, tcd_vrpnout **out_v, char *err, size_t err
 {
     const tcd_config *cfg = &d->cfg;
     tcd_vrpnout *v = calloc(1, sizeof *v);
-    if (!v || !(v->clients = calloc((size_t)cfg->vrpn_max_clients, sizeof *v->clients))) {
-        free(v);
+    if (!v) {
         snprintf(err, errlen, "vrpn: out of memory");
         return -1;
     }
     v->d = d;
-    v->lfd = v->ufd = -1;
-    v->max_clients = cfg->vrpn_max_clients;
-    v->interval_ns = (int64_t)cfg->vrpn_tcp_interval_ms * 1000000;
-    char why[200];
-    if (tcd_tcp_listen(cfg->vrpn_host, cfg->vrpn_port, &v->lfd, why, sizeof why) < 0) {
-        snprintf(err, errlen, "vrpn: %s", why);
-        goto fail;
+    v->ufd = -1;
+    v->set.what = "vrpn";
+    v->set.client_size = sizeof(vclient);
+    v->set.describe = describe;
+    v->set.fini_client = fini_client;
+    if (tcd_tcpset_init(&v->set, cfg, cfg->vrpn_host, cfg->vrpn_port, cfg->vrpn_max_clients,
+                        (int64_t)cfg->vrpn_tcp_interval_ms * 1000000, err, errlen) < 0) {
+        free(v);
+        return -1;
     }
     struct sockaddr_in sa;
     memset(&sa, 0, sizeof sa);
@@ -182,67 +129,59 @@ int tcd_vrpnout_create(tcd_daemon *d, tcd_vrpnout **out_v, char *err, size_t err
     v->ufd = socket(AF_INET, SOCK_DGRAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
     if (v->ufd < 0 || bind(v->ufd, (struct sockaddr *)&sa, sizeof sa) < 0) {
         snprintf(err, errlen, "vrpn: udp %s:%d: %s", cfg->vrpn_host, cfg->vrpn_port, strerror(errno));
-        goto fail;
+        tcd_vrpnout_destroy(v);
+        return -1;
     }
     *out_v = v;
     return 0;
-fail:
-    tcd_vrpnout_destroy(v);
-    return -1;
 }
 
 void tcd_vrpnout_destroy(tcd_vrpnout *v)
 {
     if (!v)
         return;
-    for (int i = 0; i < v->nclients; i++)
-        client_free(v->clients[i]);
-    if (v->lfd >= 0)
-        close(v->lfd);
+    tcd_tcpset_fini(&v->set);
     if (v->ufd >= 0)
         close(v->ufd);
-    free(v->clients);
     free(v);
 }
 
-int tcd_vrpnout_nclients(const tcd_vrpnout *v) { return v ? v->nclients : 0; }
-int tcd_vrpnout_max_pollfds(const tcd_vrpnout *v) { return v ? 2 + v->max_clients : 0; }
+int tcd_vrpnout_nclients(const tcd_vrpnout *v) { return v ? v->set.nclients : 0; }
+int tcd_vrpnout_max_pollfds(const tcd_vrpnout *v) { return v ? 2 + v->set.max_clients : 0; }
+
+static vclient *client_at(tcd_vrpnout *v, int i) { return (vclient *)v->set.clients[i]; }
 
 int tcd_vrpnout_pollfds(tcd_vrpnout *v, struct pollfd *pfd, int max)
 {
-    reap(v);
+    tcd_tcpset_reap(&v->set);
     if (max < 2)
         return 0;
     int n = 0;
-    pfd[n++] = (struct pollfd){.fd = v->lfd, .events = v->nclients < v->max_clients ? tcd_accept_events(&v->rest) : 0};
+    pfd[n++] = tcd_tcpset_listen_pollfd(&v->set);
     pfd[n++] = (struct pollfd){.fd = v->ufd, .events = POLLIN};
-    for (int i = 0; i < v->nclients; i++) {
-        vclient *c = v->clients[i];
-        c->pfd_index = -1;
+    for (int i = 0; i < v->set.nclients; i++) {
+        vclient *c = client_at(v, i);
+        c->base.pfd_index = -1;
         if (n == max)
             continue;
         short ev = c->state == VC_CONNECTING ? POLLOUT : POLLIN;
-        if (c->out.len > 0)
+        if (c->base.out.len > 0)
             ev |= POLLOUT;
-        c->pfd_index = n;
-        pfd[n++] = (struct pollfd){.fd = c->fd, .events = ev};
+        c->base.pfd_index = n;
+        pfd[n++] = (struct pollfd){.fd = c->base.fd, .events = ev};
     }
     return n;
 }
 
 int64_t tcd_vrpnout_deadline(const tcd_vrpnout *v)
 {
-    int64_t t = INT64_MAX;
-    for (int i = 0; v && i < v->nclients; i++) {
-        const vclient *c = v->clients[i];
-        if (c->dead)
-            continue;
-        if (c->deadline_ns && c->deadline_ns < t)
+    if (!v)
+        return INT64_MAX;
+    int64_t t = tcd_tcpset_deadline(&v->set);
+    for (int i = 0; i < v->set.nclients; i++) {
+        const vclient *c = (const vclient *)v->set.clients[i];
+        if (!c->base.dead && c->deadline_ns && c->deadline_ns < t)
             t = c->deadline_ns;
-        /* Held-back reports normally go out with the next frame; this is the backstop for
-         * a device that stopped (a timer of its own would add a wake-up per write). */
-        if (v->interval_ns && c->out.len && c->last_write_ns + 2 * v->interval_ns < t)
-            t = c->last_write_ns + 2 * v->interval_ns;
     }
     return t;
 }
@@ -270,10 +209,10 @@ static void on_message(tcd_vrpnout *v, vclient *c, const vrw_header *h, const ui
             return;
         /* Send only to the host at the other end of this TCP connection, whatever address
          * it named: a client must not be able to aim our stream at a third party. */
-        c->udp_to = c->peer;
+        c->udp_to = c->base.peer;
         c->udp_to.sin_port = htons(port);
-        if (ip != ntohl(c->peer.sin_addr.s_addr))
-            tcd_debug("vrpn client %u: UDP description names another address; using the TCP peer's", c->id);
+        if (ip != ntohl(c->base.peer.sin_addr.s_addr))
+            tcd_debug("vrpn client %u: UDP description names another address; using the TCP peer's", c->base.id);
         return;
     }
     default:
@@ -285,7 +224,7 @@ static void on_message(tcd_vrpnout *v, vclient *c, const vrw_header *h, const ui
         uint8_t buf[VRW_HEADER_LEN];
         size_t len;
         if (vrw_encode(buf, sizeof buf, &pong, NULL, 0, &len) == VRW_OK) {
-            client_put(c, buf, len);
+            client_put(v, c, buf, len);
             c->pongs++;
         }
     }
@@ -294,24 +233,10 @@ static void on_message(tcd_vrpnout *v, vclient *c, const vrw_header *h, const ui
 
 static void client_readable(tcd_vrpnout *v, vclient *c)
 {
-    for (int budget = 0; budget < 16 && !c->dead; budget++) {
-        ssize_t r = recv(c->fd, c->in + c->in_len, IN_CAP - c->in_len, MSG_DONTWAIT);
-        if (r == 0) {
-            client_close(c, "disconnected");
+    for (int budget = 0; budget < 16 && !c->base.dead; budget++) {
+        ssize_t r = tcd_tcpset_recv(&v->set, &c->base, c->in + c->in_len, IN_CAP - c->in_len);
+        if (r <= 0)
             return;
-        }
-        if (r < 0) {
-            if (errno == EINTR)
-                continue;
-            if (errno == ECONNRESET) {
-                client_close(c, "disconnected (reset)");
-            } else if (errno != EAGAIN && errno != EWOULDBLOCK) {
-                char why[96];
-                snprintf(why, sizeof why, "read failed: %s", strerror(errno));
-                client_close(c, why);
-            }
-            return;
-        }
         c->in_len += (size_t)r;
         size_t off = 0;
         if (c->state == VC_COOKIE) {
@@ -319,18 +244,18 @@ static void client_readable(tcd_vrpnout *v, vclient *c)
                 continue;
             int rc = vrw_cookie_check(c->in);
             if (rc < 0) {
-                client_close(c, "not a VRPN 07 client (bad cookie)");
+                client_close(v, c, "not a VRPN 07 client (bad cookie)");
                 return;
             }
             if (rc == VRW_MINOR_VERSION)
-                tcd_info("vrpn client %u: VRPN minor version %.2s (we speak 07.38)", c->id, (const char *)c->in + 14);
+                tcd_info("vrpn client %u: VRPN minor version %.2s (we speak 07.38)", c->base.id, (const char *)c->in + 14);
             c->state = VC_RUN;
             c->deadline_ns = 0;
             off = VRW_COOKIE_LEN;
             char who[48];
-            tcd_peer_name(&c->peer, who, sizeof who);
-            tcd_info("vrpn client %u (%s) connected%s (%d of %d)", c->id, who, c->lobbed ? " (udp lob)" : "",
-                     v->nclients, v->max_clients);
+            tcd_peer_name(&c->base.peer, who, sizeof who);
+            tcd_info("vrpn client %u (%s) connected%s (%d of %d)", c->base.id, who, c->lobbed ? " (udp lob)" : "",
+                     v->set.nclients, v->set.max_clients);
         }
         for (;;) {
             vrw_header h;
@@ -340,7 +265,7 @@ static void client_readable(tcd_vrpnout *v, vclient *c)
             if (rc == VRW_NEED_MORE)
                 break;
             if (rc < 0) {
-                client_close(c, "garbage on the connection (bad message length)");
+                client_close(v, c, "garbage on the connection (bad message length)");
                 return;
             }
             on_message(v, c, &h, payload);
@@ -349,7 +274,7 @@ static void client_readable(tcd_vrpnout *v, vclient *c)
         memmove(c->in, c->in + off, c->in_len - off);
         c->in_len -= off;
     }
-    client_flush(c);
+    client_flush(v, c);
 }
 
 /* A connect-back finished (or failed). */
@@ -357,10 +282,10 @@ static void client_connected(tcd_vrpnout *v, vclient *c)
 {
     int soerr = 0;
     socklen_t sl = sizeof soerr;
-    if (getsockopt(c->fd, SOL_SOCKET, SO_ERROR, &soerr, &sl) < 0 || soerr) {
+    if (getsockopt(c->base.fd, SOL_SOCKET, SO_ERROR, &soerr, &sl) < 0 || soerr) {
         char why[96];
         snprintf(why, sizeof why, "connect back failed: %s", strerror(soerr ? soerr : errno));
-        client_close(c, why);
+        client_close(v, c, why);
         return;
     }
     c->state = VC_COOKIE;
@@ -369,22 +294,9 @@ static void client_connected(tcd_vrpnout *v, vclient *c)
 
 static void accept_clients(tcd_vrpnout *v, int64_t now_ns)
 {
-    while (v->nclients < v->max_clients) {
-        struct sockaddr_in peer;
-        socklen_t pl = sizeof peer;
-        int fd = accept4(v->lfd, (struct sockaddr *)&peer, &pl, SOCK_NONBLOCK | SOCK_CLOEXEC);
-        if (fd < 0) {
-            tcd_accept_failed(&v->rest, errno, "vrpn", now_ns);
-            return;
-        }
-        tcd_accept_ok(&v->rest, "vrpn");
-        if (pl < sizeof peer || peer.sin_family != AF_INET || !tcd_peer_allowed(&v->d->cfg, &peer)) {
-            char who[48];
-            tcd_peer_name(&peer, who, sizeof who);
-            tcd_debug("vrpn: refused TCP connection from %s (not an allowed network)", who);
-            close(fd);
-            continue;
-        }
+    struct sockaddr_in peer;
+    int fd;
+    while ((fd = tcd_tcpset_accept(&v->set, now_ns, &peer)) >= 0) {
         vclient *c = client_new(v, fd, &peer, VC_COOKIE, now_ns);
         if (c)
             send_greeting(v, c);
@@ -427,13 +339,15 @@ static void read_lobs(tcd_vrpnout *v, int64_t now_ns)
             continue;
         }
         int dup = 0;
-        for (int i = 0; i < v->nclients && !dup; i++)
-            dup = v->clients[i]->lobbed && !v->clients[i]->dead &&
-                  v->clients[i]->peer.sin_addr.s_addr == to.sin_addr.s_addr && v->clients[i]->peer.sin_port == to.sin_port;
+        for (int i = 0; i < v->set.nclients && !dup; i++) {
+            const vclient *o = client_at(v, i);
+            dup = o->lobbed && !o->base.dead && o->base.peer.sin_addr.s_addr == to.sin_addr.s_addr &&
+                  o->base.peer.sin_port == to.sin_port;
+        }
         if (dup)
             continue;
-        if (v->nclients >= v->max_clients) {
-            tcd_debug("vrpn: lob from %s ignored: %d clients", who, v->nclients);
+        if (v->set.nclients >= v->set.max_clients) {
+            tcd_debug("vrpn: lob from %s ignored: %d clients", who, v->set.nclients);
             continue;
         }
         int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
@@ -456,20 +370,17 @@ static void read_lobs(tcd_vrpnout *v, int64_t now_ns)
 
 void tcd_vrpnout_dispatch(tcd_vrpnout *v, const struct pollfd *pfd, int n, int64_t now_ns)
 {
-    for (int i = 0; i < v->nclients; i++) {
-        vclient *c = v->clients[i];
-        if (c->dead)
+    for (int i = 0; i < v->set.nclients; i++) {
+        vclient *c = client_at(v, i);
+        if (c->base.dead)
             continue;
         if (c->deadline_ns && now_ns >= c->deadline_ns) {
-            client_close(c, c->state == VC_CONNECTING ? "connect back timed out" : "handshake timed out");
+            client_close(v, c, c->state == VC_CONNECTING ? "connect back timed out" : "handshake timed out");
             continue;
         }
-        if (v->interval_ns && c->out.len && now_ns >= c->last_write_ns + 2 * v->interval_ns) {
-            c->last_write_ns = now_ns;
-            client_flush(c); /* reports held back by vrpn_tcp_interval */
-        }
-        int k = c->pfd_index;
-        if (k < 2 || k >= n || pfd[k].fd != c->fd || !pfd[k].revents)
+        tcd_tcpset_flush_held(&v->set, &c->base, now_ns); /* reports held back by vrpn_tcp_interval */
+        int k = c->base.pfd_index;
+        if (c->base.dead || k < 2 || k >= n || pfd[k].fd != c->base.fd || !pfd[k].revents)
             continue;
         if (c->state == VC_CONNECTING) {
             if (pfd[k].revents & (POLLOUT | POLLERR | POLLHUP))
@@ -478,21 +389,21 @@ void tcd_vrpnout_dispatch(tcd_vrpnout *v, const struct pollfd *pfd, int n, int64
         }
         if (pfd[k].revents & (POLLIN | POLLERR | POLLHUP))
             client_readable(v, c);
-        if (!c->dead && (pfd[k].revents & POLLOUT))
-            client_flush(c);
+        if (pfd[k].revents & POLLOUT)
+            client_flush(v, c);
     }
     if (n >= 1 && (pfd[0].revents & POLLIN))
         accept_clients(v, now_ns);
     if (n >= 2 && (pfd[1].revents & POLLIN))
         read_lobs(v, now_ns);
-    reap(v);
+    tcd_tcpset_reap(&v->set);
 }
 
 /* ---- output ---- */
 
 void tcd_vrpnout_frame(tcd_vrpnout *v, const tcw_pose *poses, int n)
 {
-    if (v->nclients == 0 || n <= 0)
+    if (v->set.nclients == 0 || n <= 0)
         return;
     double m = tcd_units_metres(v->d->cal.units);
     if (m < 0) {
@@ -513,38 +424,30 @@ void tcd_vrpnout_frame(tcd_vrpnout *v, const tcw_pose *poses, int n)
             break;
         used += len;
     }
-    for (int i = 0; i < v->nclients; i++) {
-        vclient *c = v->clients[i];
-        if (c->dead || c->state != VC_RUN)
+    for (int i = 0; i < v->set.nclients; i++) {
+        vclient *c = client_at(v, i);
+        if (c->base.dead || c->state != VC_RUN)
             continue;
         if (c->udp_to.sin_port) {
             /* The low-latency path: one datagram per frame (16 x 88 bytes fits in 1472). */
             if (sendto(v->ufd, v->frame, used, MSG_DONTWAIT, (struct sockaddr *)&c->udp_to, sizeof c->udp_to) < 0) {
                 if (c->udp_lost == 0)
-                    tcd_debug("vrpn client %u: udp send: %s", c->id, strerror(errno));
+                    tcd_debug("vrpn client %u: udp send: %s", c->base.id, strerror(errno));
                 c->udp_lost += (uint64_t)n;
             } else {
                 c->poses += (uint64_t)n;
             }
             continue;
         }
-        client_put(c, v->frame, used);
-        if (c->dead)
-            continue;
-        c->poses += (uint64_t)n;
-        /* Each TCP write costs the sender the receiver's whole loopback/stack path: with an
-         * interval, frames are queued (never dropped) and written together. */
-        int64_t t = poses[0].t_mono_ns;
-        if (!v->interval_ns || t - c->last_write_ns >= v->interval_ns) {
-            c->last_write_ns = t;
-            client_flush(c);
-        }
+        tcd_tcpset_frame(&v->set, &c->base, v->frame, used, poses[0].t_mono_ns);
+        if (!c->base.dead)
+            c->poses += (uint64_t)n;
     }
 }
 
 void tcd_vrpnout_status_changed(tcd_vrpnout *v)
 {
-    if (v->nclients == 0)
+    if (v->set.nclients == 0)
         return;
     tcw_status_msg st;
     tcd_daemon_status(v->d, &st);
@@ -559,11 +462,11 @@ void tcd_vrpnout_status_changed(tcd_vrpnout *v)
     if (vrw_encode_text(buf, sizeof buf, 0, T_TEXT, sec_of(st.t_real_ns), usec_of(st.t_real_ns), sev, text, &len) !=
         VRW_OK)
         return;
-    for (int i = 0; i < v->nclients; i++) {
-        vclient *c = v->clients[i];
-        if (c->dead || c->state != VC_RUN)
+    for (int i = 0; i < v->set.nclients; i++) {
+        vclient *c = client_at(v, i);
+        if (c->base.dead || c->state != VC_RUN)
             continue;
-        client_put(c, buf, len);
-        client_flush(c);
+        client_put(v, c, buf, len);
+        client_flush(v, c);
     }
 }
