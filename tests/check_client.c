@@ -271,15 +271,16 @@ START_TEST(udp_resends_unanswered_subscribe)
     fake_udp f;
     fake_udp_open(&f);
     tcc *cl = NULL;
+    /* t0 before the first send: a preemption after it cannot make the resend look early */
+    int64_t t0 = now_ms();
     ck_assert_int_eq(tcc_open_udp("localhost", f.port, 0, 0, &cl), 0);
     tcw_msg a, b;
     ck_assert(fake_udp_recv(&f, &a, 1000));
     ck_assert_uint_eq(a.u.subscribe.lease_ms, TCC_DEFAULT_LEASE_MS);
-    int64_t t0 = now_ms();
     ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE, &b, 2000));
     int64_t dt = now_ms() - t0;
-    ck_assert_int_ge(dt, TCC_RESEND_MS - 100);
-    ck_assert_int_le(dt, TCC_RESEND_MS + 500);
+    ck_assert_int_ge(dt, TCC_RESEND_MS);
+    ck_assert_int_le(dt, TCC_RESEND_MS + 600);
     ck_assert_uint_eq(a.u.subscribe.nonce, b.u.subscribe.nonce);
     ck_assert_uint_ne(a.seq, b.seq);
     /* an unanswered CONFIRM is resent too */
@@ -298,15 +299,16 @@ START_TEST(udp_lease_renewal_and_stale_cookie)
     fake_udp_open(&f);
     tcc *cl = NULL;
     ck_assert_int_eq(tcc_open_udp("127.0.0.1", f.port, 600, 0, &cl), 0);
+    /* t0 before the lease starts: the renewal cannot come sooner than 200 ms after it */
+    int64_t t0 = now_ms();
     uint64_t nonce, cookie = handshake(&f, cl, 600, &nonce);
 
     /* renewal at a third of the lease, with the cookie */
-    int64_t t0 = now_ms();
     tcw_msg m;
     ck_assert(fake_udp_expect(&f, cl, TCW_SUBSCRIBE_CONFIRM, &m, 1000));
     int64_t dt = now_ms() - t0;
-    ck_assert_int_ge(dt, 150);
-    ck_assert_int_le(dt, 550); /* 200 ms due; slack for a loaded machine */
+    ck_assert_int_ge(dt, 200);
+    ck_assert_int_le(dt, 700); /* 200 ms due after the handshake; slack for a loaded machine */
     ck_assert_uint_eq(m.u.confirm.cookie, cookie);
     send_subscribed(&f, nonce, 600, 0, 0);
     tcw_msg got[4];

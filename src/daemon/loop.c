@@ -206,13 +206,6 @@ int tcd_daemon_init(tcd_daemon *d)
         tcd_err("device: %s", err);
         return -1;
     }
-    if (d->cfg.unix_path[0]) {
-        if (tcd_unixpub_create(d, &d->unixpub, err, sizeof err) < 0) {
-            tcd_err("unix socket: %s", err);
-            return -1;
-        }
-        tcd_info("listening on %s", d->cfg.unix_path);
-    }
     if (d->cfg.udp_host[0] || d->cfg.multicast_group[0]) {
         if (tcd_udppub_create(d, &d->udppub, err, sizeof err) < 0) {
             tcd_err("%s", err);
@@ -236,6 +229,15 @@ int tcd_daemon_init(tcd_daemon *d)
             return -1;
         }
         tcd_info("igtl: serving TRANSFORM on %s:%d (%s)", d->cfg.igtl_host, d->cfg.igtl_port, d->cfg.igtl_units);
+    }
+    /* The Unix socket last: once it exists, so does every other listener (a script that
+     * waits for the socket file can use them all). */
+    if (d->cfg.unix_path[0]) {
+        if (tcd_unixpub_create(d, &d->unixpub, err, sizeof err) < 0) {
+            tcd_err("unix socket: %s", err);
+            return -1;
+        }
+        tcd_info("listening on %s", d->cfg.unix_path);
     }
     return 0;
 }

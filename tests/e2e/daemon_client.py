@@ -371,7 +371,7 @@ def cmd_udp_lease(a):
                 last_pose = time.monotonic() - t0
     if last_pose is None:
         fail("no poses at all")
-    if not 0.7 <= last_pose <= 1.6:
+    if not 0.7 <= last_pose <= 2.0:  # the lease starts when the daemon reads CONFIRM
         fail("last pose %.2f s after CONFIRM; the lease was 1 s" % last_pose)
     # Fill the table (max_subscribers must be a.fill), then one more is refused.
     socks = []

@@ -28,7 +28,7 @@ import daemon_client as dc  # noqa: E402
 FAILS = []
 # The emulator stamps a record when its write() returns; on a loaded machine the daemon may
 # have read, published and we received it a few ms before that.
-SLACK_NS = 20_000_000
+SLACK_NS = 60_000_000  # an ASan emulator descheduled after its write() on a loaded 2-CPU machine
 
 
 def fail_later(msg):
@@ -429,13 +429,13 @@ def cmd_analyze(a):
         fail_later("%s: %d garbage poses published" % (tag, len(unexp_b)))
 
     # (c) stall 5 s: the default 2 s watchdog fires (the shell polls the log every 50 ms and
-    # starts python: up to ~0.3 s late on a loaded machine), no poses during the stall, poses
+    # starts python: up to ~0.3 s late on a loaded machine, more under ASan), no poses during the stall, poses
     # again after it.
     s0 = ev["stall"]
     s1 = s0 + 5_000_000_000
     wd = (ev["watchdog_seen"] - s0) / 1e9
     print("%s stall: watchdog line seen %.2f s after the stall began" % (tag, wd))
-    if not 1.9 <= wd <= 3.0:
+    if not 1.9 <= wd <= 3.5:
         fail_later("%s: watchdog fired %.2f s into the stall (configured 2 s)" % (tag, wd))
     after = [p for p in poses if s0 - 100_000_000 < p["t"] < ev["unplug"]]
     gap = max(zip(after, after[1:]), key=lambda ab: ab[1]["t"] - ab[0]["t"], default=None)

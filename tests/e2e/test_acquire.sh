@@ -217,13 +217,15 @@ rc=0
 python3 - "$WORK/mute.sock" <<'PY' &
 import socket, sys, time
 s = socket.socket(socket.AF_UNIX); s.bind(sys.argv[1]); s.listen(1)
-c, _ = s.accept(); time.sleep(5)
+c, _ = s.accept(); open(sys.argv[1] + ".up", "w").close(); time.sleep(5)
 PY
 EXTRA_PIDS="$EXTRA_PIDS $!"
 for _ in $(seq 100); do [ -S "$WORK/mute.sock" ] && break; sleep 0.05; done
 "$ACQ" test --unix "$WORK/mute.sock" --points 3 --grid 2x2x2 --spacing 1 -o "$WORK/mute.csv" 2>"$WORK/err" &
 acq=$!
-sleep 0.5
+# connected, so past installing its signal handlers (they come first)
+for _ in $(seq 200); do [ -e "$WORK/mute.sock.up" ] && break; sleep 0.05; done
+sleep 0.1
 kill -TERM "$acq"
 rc=0; wait "$acq" || rc=$?
 [ "$rc" -eq 3 ] && grep -q "stopped before the first pose" "$WORK/err" || fail "SIGTERM before a pose: exit $rc, $(cat "$WORK/err")"

@@ -33,11 +33,26 @@ DAEMON_PID=$!
 wait_for_socket "$SOCK"
 wait_for_log "igtl: serving TRANSFORM"
 
-"$BIN/tcal-listen" --unix "$SOCK" --csv --count 100000 --timeout 4 >"$WORK/native.csv" 2>/dev/null &
+# The native reference stream runs from before the first transform until after the last.
+"$BIN/tcal-listen" --unix "$SOCK" --csv --count 100000 --timeout 60 >"$WORK/native.csv" 2>/dev/null &
 LISTEN_PID=$!
 EXTRA_PIDS=$LISTEN_PID
-sleep 0.3
+for _ in $(seq 200); do [ "$(wc -l <"$WORK/native.csv")" -ge 2 ] && break; sleep 0.05; done
+[ "$(wc -l <"$WORK/native.csv")" -ge 2 ] || fail "tcal-listen: no pose in 10 s"
 "$WORK/igtl_receive" 127.0.0.1 "$PORT" 300 >"$WORK/igtl.out" || fail "igtl_receive: $(tail -3 "$WORK/igtl.out")"
+python3 - "$WORK/igtl.out" "$WORK/native.csv" <<'PY'   # until the reference has the last one too
+import sys, time
+last = [l.split()[2] for l in open(sys.argv[1]) if l.startswith("T ")][-1].split(".")
+want = int(last[0]) * 10**9 + int(last[1])
+end = time.monotonic() + 10
+while time.monotonic() < end:
+    rows = open(sys.argv[2]).read().splitlines()
+    col = rows[0].split(",").index("t_real_ns")
+    if any(int(r.split(",")[col]) >= want for r in rows[-8:] if r.count(",") == rows[0].count(",")):
+        break
+    time.sleep(0.05)
+PY
+kill -TERM "$LISTEN_PID"
 wait "$LISTEN_PID" || true
 EXTRA_PIDS=""
 grep -q "^summary transforms 300 crc_failures 0 other 0$" "$WORK/igtl.out" || fail "$(tail -1 "$WORK/igtl.out")"

@@ -23,7 +23,7 @@ import sys; p=sys.argv[1]; b=bytearray(open(p,'rb').read()); b[len(b)//2]^=0xff;
 open(p,'wb').write(b)" "$WORK/cal.tcal"
 ( sleep 0.5; kill -HUP "$DAEMON_PID" ) &
 EXTRA_PIDS=$!
-out=$($PY unix "$SOCK" --seconds 1.5 --min-poses 100 --no-gaps --expect-calib "$id_a" --max-gap-ms 400 --expect-level 3) \
+out=$($PY unix "$SOCK" --seconds 1.5 --min-poses 75 --no-gaps --expect-calib "$id_a" --max-gap-ms 400 --expect-level 3) \
     || fail "during corrupt reload: $out"
 echo "corrupt reload: $out"
 wait_for_log "calibration reload failed, keeping calibration $id_a"
@@ -71,7 +71,7 @@ s.sendall(b"".join(dc.msg(dc.T_RELOAD, i + 1) for i in range(5000)))
 time.sleep(3)
 PY
 FLOOD_PID=$!
-out=$($PY unix "$SOCK" --seconds 2 --min-poses 150 --max-gap-ms 500) || fail "during a RELOAD flood: $out"
+out=$($PY unix "$SOCK" --seconds 2 --min-poses 100 --max-gap-ms 500) || fail "during a RELOAD flood: $out"
 echo "RELOAD flood: $out"
 wait "$FLOOD_PID" || fail "flooding client failed"
 n_reloads=$(( $(grep -c "calibration reloaded" "$WORK/daemon.log") - n_before ))

@@ -16,7 +16,7 @@ CONF
 "$BIN/trackcald" --config "$WORK/slow.conf" --device sim:clean,sensors=4,rate=300 2>>"$WORK/daemon.log" &
 DAEMON_PID=$!
 wait_for_socket "$SOCK"
-$PY hold "$SOCK" --seconds 5.5 --expect-closed >"$WORK/hold.out" 2>&1 &
+$PY hold "$SOCK" --seconds 8 --expect-closed >"$WORK/hold.out" 2>&1 &
 EXTRA_PIDS=$!
 sleep 0.2
 out=$($PY unix "$SOCK" --seconds 4 --min-poses 2400 --no-gaps --max-gap-ms 500) || fail "reading client affected: $out"

@@ -58,8 +58,10 @@ fi
 if ip route get 239.255.42.1 >/dev/null 2>&1; then
     MPORT=$($PY free-port)
     printf '[unix]\nsocket = none\n[udp]\nlisten = none\nmulticast = 239.255.42.1:%s\n' "$MPORT" >"$WORK/mc.conf"
+    mv "$WORK/daemon.log" "$WORK/daemon-before.log"   # a log of this daemon's own to wait on
     "$BIN/trackcald" --config "$WORK/mc.conf" --device sim:clean,rate=50 2>>"$WORK/daemon.log" &
     DAEMON_PID=$!
+    wait_for_log "notice: started" 10
     out=$(set -o pipefail; $PY mcast 239.255.42.1 "$MPORT" --seconds 1.5 --min-poses 30 --no-gaps | tail -n 1) \
         || fail "multicast: $out"
     echo "multicast: $out"

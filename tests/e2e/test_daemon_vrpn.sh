@@ -72,16 +72,24 @@ id_b=$("$BIN/tcal-build" --info "$WORK/b.tcal" | awk '$1 == "id" {print $2}')
     --calibration "$WORK/cal.tcal" 2>>"$WORK/daemon.log" &
 DAEMON_PID=$!
 wait_for_socket "$SOCK"
-( sleep 1; cp "$WORK/b.tcal" "$WORK/cal.tcal"; kill -HUP "$DAEMON_PID" ) &
-EXTRA_PIDS=$!
-python3 - "$PORT" "$id_b" <<'PY' || fail "no text_message after the reload"
-import socket, struct, sys, time
+# The reload comes once this client is through the handshake (text goes to running clients).
+python3 - "$PORT" "$id_b" "$DAEMON_PID" "$WORK" <<'PY' || fail "no text_message after the reload"
+import os, shutil, signal, socket, struct, sys, time
 port, want = int(sys.argv[1]), sys.argv[2].lower().replace("0x", "")
-s = socket.create_connection(("127.0.0.1", port))
+pid, work = int(sys.argv[3]), sys.argv[4]
+end = time.time() + 10
+while True:  # the VRPN listener opens after the Unix socket
+    try:
+        s = socket.create_connection(("127.0.0.1", port))
+        break
+    except ConnectionRefusedError:
+        if time.time() > end:
+            raise
+        time.sleep(0.05)
 s.settimeout(0.5)
 s.sendall(b"vrpn: ver. 07.38  0".ljust(24, b"\0"))
-buf, types, texts = b"", {}, []
-end = time.time() + 4
+buf, types, texts, reloaded = b"", {}, [], False
+end = time.time() + 10
 while time.time() < end and not texts:
     try:
         buf += s.recv(65536)
@@ -101,13 +109,18 @@ while time.time() < end and not texts:
             assert length == 24 + 1032, length
             severity, level = struct.unpack(">II", body[:8])
             texts.append((severity, body[8:].split(b"\0")[0].decode()))
+        elif types.get(typ) == "vrpn_Tracker Pos_Quat" and not reloaded:
+            # reports go to running clients only: the daemon has our cookie, reload now
+            shutil.copy(os.path.join(work, "b.tcal"), os.path.join(work, "cal.tcal"))
+            os.kill(pid, signal.SIGHUP)
+            reloaded = True
         off += total
+assert reloaded, "no report before the deadline"
 assert texts, "no text message"
 sev, text = texts[0]
 assert sev == 0 and "streaming" in text and want in text, (sev, text, want)
 print("text_message:", text)
 PY
-wait "$EXTRA_PIDS" || true
 EXTRA_PIDS=""
 stop_daemon
 echo "PASS"

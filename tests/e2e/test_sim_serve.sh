@@ -145,11 +145,24 @@ def truth_rows():
         check(header[:2] == ["sensor", "seq"] and header[-2:] == ["corrupted", "t_write_ns"]
               and len(header) == 18, "truth log header: %r" % header)
         for line in f:
+            if not line.endswith("\n"):
+                break  # a flush in mid-line: the rest comes with the next one
             v = line.strip().split(",")
             check(len(v) == 18, "truth log row: %r" % line)
             rows.append((int(v[0]), int(v[1]), [float(x) for x in v[2:9]],
                          [float(x) for x in v[9:16]], int(v[16]), int(v[17])))
     return rows
+
+
+def truth_until(ok, seconds=5.0):
+    """The truth log once ok(rows) holds (the emulator flushes it within 200 ms of a write;
+    a loaded machine can take longer), or as it is after `seconds`."""
+    end = time.monotonic() + seconds
+    while True:
+        rows = truth_rows()
+        if ok(rows) or time.monotonic() > end:
+            return rows
+        time.sleep(0.05)
 
 def control(cmd):
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -259,8 +272,7 @@ def run_flock():
     point = read_n(fd, 15 * nbirds)
     precs = fob_records(point, nbirds, False)
     check([r[0] for r in precs] == list(range(nbirds)), "point records: %r" % [r[0] for r in precs])
-    time.sleep(0.5)   # truth log is flushed within 200 ms
-    rows = truth_rows()
+    rows = truth_until(lambda r: len(r) >= len(recs) + len(precs))
     # one 14-bit LSB: 36 in / 8192 and 4 / 32768
     compare(recs + precs, rows, 36.0 / 8192 * 1.001, 4.0 / 32768 * 1.001)
     check(all(r[3][0] >= 0 for r in rows), "forward hemisphere: a reported x < 0")
@@ -278,8 +290,9 @@ def run_flock():
         check(control("pose 9 0 0 0 1 0 0 0").startswith("error"), "bad sensor accepted")
         os.write(fd, b"B")
         read_n(fd, 30)
-        time.sleep(0.5)
-        last = [r for r in truth_rows() if r[0] == 1][-1]
+        want = [11, 12, 13, 0, 1, 0, 0]
+        last = [r for r in truth_until(lambda rows: [r for r in rows if r[0] == 1][-1][2] == want)
+                if r[0] == 1][-1]
         check(last[2] == [11, 12, 13, 0, 1, 0, 0], "truth after 'pose': %r" % last[2])
         # unplug: the line drops, the link moves to a new pty, the device state survives
         old = os.path.realpath(port)
@@ -290,7 +303,11 @@ def run_flock():
         except OSError:
             gone = True
         check(gone, "old pty still alive after unplug")
-        time.sleep(1.2)   # the old fd stays open, so the new pty gets another number
+        # the replug comes 1 s after the command; the old fd stays open, so the new pty
+        # gets another number
+        end = time.monotonic() + 5
+        while (os.path.realpath(port) == old or not os.path.exists(port)) and time.monotonic() < end:
+            time.sleep(0.05)
         new = os.path.realpath(port)
         check(new != old and os.path.exists(new), "link %s not re-pointed (%s)" % (port, new))
         os.close(fd)
@@ -346,8 +363,7 @@ def run_fastrak():
     recs = ftk_records(data, nst)
     expect = 120.0 * elapsed   # 120 Hz in all, shared by the stations
     check(0.6 * expect < len(recs) < 1.2 * expect, "%d records in %.2f s, expected ~%d" % (len(recs), elapsed, expect))
-    time.sleep(0.5)
-    rows = truth_rows()
+    rows = truth_until(lambda r: len(r) >= len(srecs) + len(recs))
     compare(srecs + recs, rows, 1e-4, 1e-6)   # float32 of the truth log values
     os.close(fd)
 

@@ -190,7 +190,12 @@ done
 sleep 0.3 # "Capturing on" is printed just before the filter is live
 "$BIN/tcal-listen" --udp "127.0.0.1:$PORT" --csv --raw --count 80 --timeout 5 >"$WORK/listen.csv" 2>"$WORK/listen.err" ||
     fail "tcal-listen: $(cat "$WORK/listen.err")"
-sleep 0.3 # let the UNSUBSCRIBE be captured
+# The UNSUBSCRIBE (20 bytes to the daemon) is the session's last packet: stop once it is in
+# the file (dumpcap writes in blocks; a loaded machine can hold it back a while).
+for _ in $(seq 100); do
+    [ -n "$(tshark -r "$WORK/cap.pcapng" -Y "udp.dstport == $PORT && udp.length == 28" 2>/dev/null)" ] && break
+    sleep 0.1
+done
 kill -INT "$TSHARK_PID"
 wait "$TSHARK_PID" || true
 EXTRA_PIDS=""

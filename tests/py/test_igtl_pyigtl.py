@@ -130,7 +130,7 @@ class Daemon:
                 break
             assert self.proc.poll() is None, "daemon exited"
             time.sleep(0.025)
-        time.sleep(0.2)
+        assert os.path.exists(self.sock), "no socket in 5 s"  # created last: all listeners are up
 
     def logtext(self):
         self.log.flush()

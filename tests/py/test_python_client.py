@@ -378,13 +378,19 @@ def test_same_values_as_tcal_listen(level3, transport):
                             "--timeout", "10"] + (["--raw"] if raw else []),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        # tcal-listen's header: it is connected (subscribed); ours then overlaps its 200 poses
+        # from its start, however slowly it started. Then read(), not communicate(): that
+        # would lose what readline() buffered.
+        header = proc.stdout.readline()
         if transport == "unix":
             cl = trackcal.connect_unix(d.sock)
         else:
             cl = trackcal.subscribe_udp("127.0.0.1", d.port, raw=True)
         with cl:
-            mine = {(p.frame, p.sensor): p for p in cl.poses(timeout=2.0, count=200)}
-        out, err = proc.communicate(timeout=15)
+            mine = {(p.frame, p.sensor): p for p in cl.poses(timeout=2.0, count=400)}
+        out = header + proc.stdout.read()
+        err = proc.stderr.read()
+        proc.wait(timeout=15)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -401,7 +407,7 @@ def test_listen_cli_csv_matches_tcal_listen(level3):
     d = level3
     env = dict(os.environ, PYTHONPATH=os.path.join(PKG, "src"))
     py = subprocess.Popen([sys.executable, "-m", "trackcal.listen", "--unix", d.sock, "--csv",
-                           "--count", "200", "--timeout", "10"], stdout=subprocess.PIPE,
+                           "--count", "1000", "--timeout", "20"], stdout=subprocess.PIPE,
                           stderr=subprocess.PIPE, text=True, env=env)
     try:
         header = py.stdout.readline()  # printed once connected: start the C client now
@@ -420,7 +426,8 @@ def test_listen_cli_csv_matches_tcal_listen(level3):
     assert header == c.stdout.splitlines(True)[0]  # same columns
     a, b = read_csv(c.stdout), read_csv(header + rest)
     common = set(a) & set(b)
-    assert len(b) == 200 and len(a) == 100 and len(common) >= 80
+    # 1000 poses (5 s) around the C client's 100, however slowly it started
+    assert len(b) == 1000 and len(a) == 100 and len(common) >= 80, (len(b), len(a), len(common))
     for key in common:
         for col, v in a[key].items():
             if col in ("x", "y", "z", "qw", "qx", "qy", "qz"):

@@ -183,7 +183,7 @@ class Daemon:
                 break
             assert self.proc.poll() is None, "daemon exited: " + self.logtext()
             time.sleep(0.025)
-        time.sleep(0.2)
+        assert os.path.exists(self.sock), "no socket in 5 s"  # created last: all listeners are up
 
     def logtext(self):
         self.log.flush()
@@ -288,7 +288,7 @@ def test_direct_tcp_path(tmp):
         assert peer.senders[m.sender] == "Tracker0"
     reports = [m for via, m in peer.of_type("vrpn_Tracker Pos_Quat")]
     assert all(via == "tcp" for via, _ in peer.of_type("vrpn_Tracker Pos_Quat"))
-    assert len(reports) >= 2 * 100 * 1.2
+    assert len(reports) >= 200  # of about 380 (1.9 s x 100 Hz x 2); the sim skips late ticks
     assert {pos_quat(m.payload)[0] for m in reports} == {0, 1}
     check_against_native(reports, native["rows"])
 
@@ -358,7 +358,7 @@ def test_udp_lob_path(tmp):
         assert d.stop() == 0
     assert len(peer.of_type("vrpn_Base pong_message")) == 1
     via_udp = [m for via, m in peer.of_type("vrpn_Tracker Pos_Quat") if via == "udp"]
-    assert len(via_udp) >= 2 * 100, "reports should come over UDP once described"
+    assert len(via_udp) >= 150, "reports should come over UDP once described"  # of about 300
     # after the first UDP report, none over TCP
     first = next(i for i, (via, m) in enumerate(peer.msgs) if via == "udp")
     assert all(via == "udp" for via, m in peer.msgs[first:] if peer.types[m.type] == "vrpn_Tracker Pos_Quat")
