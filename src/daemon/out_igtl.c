@@ -3,6 +3,7 @@
 
 #include "core/tcmath.h"
 #include "daemon/log.h"
+#include "daemon/igtlin.h"
 #include "daemon/out_tcp.h"
 #include "proto/igtl_wire.h"
 
@@ -12,10 +13,8 @@
 
 typedef struct {
     tcd_tcpclient base;          /* first: the set's part */
-    uint8_t hdr[IGW_HEADER_LEN]; /* the header being read */
-    size_t hdr_len;
-    uint64_t skip;               /* body bytes still to discard */
-    uint64_t transforms, ignored;
+    tcd_igtlin in;               /* what the client sends: headers checked, bodies skipped */
+    uint64_t transforms;
 } gclient;
 
 struct tcd_igtlout {
@@ -30,7 +29,7 @@ static void describe(const tcd_tcpclient *b, char *buf, size_t len)
 {
     const gclient *c = (const gclient *)b;
     snprintf(buf, len, "%llu transforms sent, %llu messages ignored", (unsigned long long)c->transforms,
-             (unsigned long long)c->ignored);
+             (unsigned long long)c->in.messages);
 }
 
 int tcd_igtlout_create(tcd_daemon *d, tcd_igtlout **out_g, char *err, size_t errlen)
@@ -85,8 +84,14 @@ int tcd_igtlout_pollfds(tcd_igtlout *g, struct pollfd *pfd, int max)
     return n;
 }
 
-/* Client input: whole headers are checked, bodies skipped unread. Requests (GET_TRANSFORM,
- * STT_TDATA, ...) are ignored: every client gets the stream anyway. */
+static void log_request(void *ctx, const igw_header *h)
+{
+    const gclient *c = ctx;
+    tcd_debug("igtl client %u: %s '%s' (%llu bytes) ignored", c->base.id, h->type, h->device,
+              (unsigned long long)h->body_size);
+}
+
+/* Requests are read and ignored (igtlin.h): every client gets the stream anyway. */
 static void client_readable(tcd_igtlout *g, gclient *c)
 {
     for (int budget = 0; budget < 16 && !c->base.dead; budget++) {
@@ -94,35 +99,11 @@ static void client_readable(tcd_igtlout *g, gclient *c)
         ssize_t r = tcd_tcpset_recv(&g->set, &c->base, buf, sizeof buf);
         if (r <= 0)
             return;
-        size_t off = 0;
-        while (off < (size_t)r) {
-            if (c->skip) {
-                size_t k = (size_t)r - off < c->skip ? (size_t)r - off : (size_t)c->skip;
-                c->skip -= k;
-                off += k;
-                continue;
-            }
-            size_t k = IGW_HEADER_LEN - c->hdr_len;
-            if (k > (size_t)r - off)
-                k = (size_t)r - off;
-            memcpy(c->hdr + c->hdr_len, buf + off, k);
-            c->hdr_len += k;
-            off += k;
-            if (c->hdr_len < IGW_HEADER_LEN)
-                break;
-            igw_header h;
-            int rc = igw_header_decode(c->hdr, IGW_HEADER_LEN, IGW_MAX_IN_BODY, &h);
-            if (rc != IGW_OK) {
-                char why[96];
-                snprintf(why, sizeof why, "not OpenIGTLink (%s)", igw_strerror(rc));
-                tcd_tcpset_close(&g->set, &c->base, why);
-                return;
-            }
-            tcd_debug("igtl client %u: %s '%s' (%llu bytes) ignored", c->base.id, h.type, h.device,
-                      (unsigned long long)h.body_size);
-            c->ignored++;
-            c->skip = h.body_size;
-            c->hdr_len = 0;
+        if (tcd_igtlin_feed(&c->in, buf, (size_t)r, log_request, c) < 0) {
+            char why[96];
+            snprintf(why, sizeof why, "not OpenIGTLink (%s)", igw_strerror(c->in.error));
+            tcd_tcpset_close(&g->set, &c->base, why);
+            return;
         }
     }
 }
@@ -135,6 +116,7 @@ static void accept_clients(tcd_igtlout *g, int64_t now_ns)
         tcd_tcpclient *c = tcd_tcpset_add(&g->set, fd, &peer);
         if (!c)
             return;
+        tcd_igtlin_init(&((gclient *)c)->in);
         char who[48];
         tcd_peer_name(&peer, who, sizeof who);
         tcd_info("igtl client %u (%s) connected (%d of %d)", c->id, who, g->set.nclients, g->set.max_clients);

@@ -5,6 +5,7 @@
 
 #include "daemon/log.h"
 #include "daemon/out_tcp.h"
+#include "daemon/vrpnsess.h"
 #include "proto/vrpn_wire.h"
 
 #include <arpa/inet.h>
@@ -16,7 +17,6 @@
 #include <unistd.h>
 
 #define HANDSHAKE_NS (10 * 1000000000LL) /* connect-back + cookie must be done by then */
-#define IN_CAP (VRW_HEADER_LEN + VRW_MAX_IN_PAYLOAD + 8)
 
 /* Our ids: sender 0 is the tracker; the types in this order. */
 enum { T_POS_QUAT = 0, T_PONG = 1, T_TEXT = 2, NTYPES };
@@ -29,10 +29,7 @@ typedef struct {
     int state;                 /* enum vstate */
     int lobbed;                /* we connected back after a UDP lob */
     int64_t deadline_ns;       /* handshake timeout; 0 once running */
-    uint8_t *in;               /* unparsed input, in_len bytes */
-    size_t in_len;
-    int32_t ping_type;         /* the client's id for "vrpn_Base ping_message", -1 = none */
-    int32_t tracker_sender;    /* the client's id for our tracker name, -1 = none */
+    tcd_vrpnsess sess;         /* what the client sent, parsed */
     struct sockaddr_in udp_to; /* sin_port 0 = no UDP: Pos_Quat goes over TCP */
     uint64_t poses, pongs;
     uint64_t udp_lost;         /* reports whose datagram the kernel refused */
@@ -56,8 +53,6 @@ static void describe(const tcd_tcpclient *b, char *buf, size_t len)
     snprintf(buf, len, "%llu poses sent, %llu lost over UDP", (unsigned long long)c->poses,
              (unsigned long long)c->udp_lost);
 }
-
-static void fini_client(tcd_tcpclient *b) { free(((vclient *)b)->in); }
 
 static void client_close(tcd_vrpnout *v, vclient *c, const char *why) { tcd_tcpset_close(&v->set, &c->base, why); }
 static void client_put(tcd_vrpnout *v, vclient *c, const uint8_t *b, size_t n) { tcd_tcpset_put(&v->set, &c->base, b, n); }
@@ -83,22 +78,12 @@ static void send_greeting(tcd_vrpnout *v, vclient *c)
 
 static vclient *client_new(tcd_vrpnout *v, int fd, const struct sockaddr_in *peer, int state, int64_t now_ns)
 {
-    uint8_t *in = malloc(IN_CAP);
-    if (!in) {
-        close(fd);
-        tcd_err("vrpn: out of memory for a client");
-        return NULL;
-    }
     vclient *c = (vclient *)tcd_tcpset_add(&v->set, fd, peer);
-    if (!c) {
-        free(in);
+    if (!c)
         return NULL;
-    }
-    c->in = in;
     c->state = state;
     c->deadline_ns = now_ns + HANDSHAKE_NS;
-    c->ping_type = -1;
-    c->tracker_sender = -1;
+    tcd_vrpnsess_init(&c->sess, v->d->cfg.vrpn_tracker);
     return c;
 }
 
@@ -115,7 +100,6 @@ int tcd_vrpnout_create(tcd_daemon *d, tcd_vrpnout **out_v, char *err, size_t err
     v->set.what = "vrpn";
     v->set.client_size = sizeof(vclient);
     v->set.describe = describe;
-    v->set.fini_client = fini_client;
     if (tcd_tcpset_init(&v->set, cfg, cfg->vrpn_host, cfg->vrpn_port, cfg->vrpn_max_clients,
                         (int64_t)cfg->vrpn_tcp_interval_ms * 1000000, err, errlen) < 0) {
         free(v);
@@ -188,91 +172,52 @@ int64_t tcd_vrpnout_deadline(const tcd_vrpnout *v)
 
 /* ---- input from a client ---- */
 
-static void on_message(tcd_vrpnout *v, vclient *c, const vrw_header *h, const uint8_t *payload)
+static void send_pong(tcd_vrpnout *v, vclient *c)
 {
-    size_t plen = h->len - VRW_HEADER_LEN;
-    char name[VRW_NAME_MAX + 1];
-    switch (h->type) {
-    case VRW_SENDER_DESCRIPTION:
-        if (vrw_parse_description(payload, plen, name, sizeof name) == VRW_OK &&
-            strcmp(name, v->d->cfg.vrpn_tracker) == 0)
-            c->tracker_sender = h->sender;
-        return;
-    case VRW_TYPE_DESCRIPTION:
-        if (vrw_parse_description(payload, plen, name, sizeof name) == VRW_OK && strcmp(name, VRW_TYPE_PING) == 0)
-            c->ping_type = h->sender;
-        return;
-    case VRW_UDP_DESCRIPTION: {
-        uint32_t ip;
-        uint16_t port;
-        if (vrw_parse_udp_description(h, payload, plen, &ip, &port) != VRW_OK)
-            return;
-        /* Send only to the host at the other end of this TCP connection, whatever address
-         * it named: a client must not be able to aim our stream at a third party. */
-        c->udp_to = c->base.peer;
-        c->udp_to.sin_port = htons(port);
-        if (ip != ntohl(c->base.peer.sin_addr.s_addr))
-            tcd_debug("vrpn client %u: UDP description names another address; using the TCP peer's", c->base.id);
-        return;
+    int64_t now = tcd_now_real();
+    vrw_header pong = {0, sec_of(now), usec_of(now), 0, T_PONG, v->seq++};
+    uint8_t buf[VRW_HEADER_LEN];
+    size_t len;
+    if (vrw_encode(buf, sizeof buf, &pong, NULL, 0, &len) == VRW_OK) {
+        client_put(v, c, buf, len);
+        c->pongs++;
     }
-    default:
-        break;
-    }
-    if (h->type >= 0 && h->type == c->ping_type && h->sender == c->tracker_sender) {
-        int64_t now = tcd_now_real();
-        vrw_header pong = {0, sec_of(now), usec_of(now), 0, T_PONG, v->seq++};
-        uint8_t buf[VRW_HEADER_LEN];
-        size_t len;
-        if (vrw_encode(buf, sizeof buf, &pong, NULL, 0, &len) == VRW_OK) {
-            client_put(v, c, buf, len);
-            c->pongs++;
-        }
-    }
-    /* anything else (other devices' messages, log descriptions, ...): ignored */
 }
 
 static void client_readable(tcd_vrpnout *v, vclient *c)
 {
     for (int budget = 0; budget < 16 && !c->base.dead; budget++) {
-        ssize_t r = tcd_tcpset_recv(&v->set, &c->base, c->in + c->in_len, IN_CAP - c->in_len);
+        uint8_t buf[TCD_VRPNSESS_IN_CAP];
+        ssize_t r = tcd_tcpset_recv(&v->set, &c->base, buf, tcd_vrpnsess_room(&c->sess));
         if (r <= 0)
             return;
-        c->in_len += (size_t)r;
-        size_t off = 0;
-        if (c->state == VC_COOKIE) {
-            if (c->in_len < VRW_COOKIE_LEN)
-                continue;
-            int rc = vrw_cookie_check(c->in);
-            if (rc < 0) {
-                client_close(v, c, "not a VRPN 07 client (bad cookie)");
-                return;
-            }
-            if (rc == VRW_MINOR_VERSION)
-                tcd_info("vrpn client %u: VRPN minor version %.2s (we speak 07.38)", c->base.id, (const char *)c->in + 14);
+        tcd_vrpnsess_events ev;
+        tcd_vrpnsess_feed(&c->sess, buf, (size_t)r, &ev);
+        if (ev.other_minor)
+            tcd_info("vrpn client %u: VRPN minor version %.2s (we speak 07.38)", c->base.id, ev.minor);
+        if (ev.running) {
             c->state = VC_RUN;
             c->deadline_ns = 0;
-            off = VRW_COOKIE_LEN;
             char who[48];
             tcd_peer_name(&c->base.peer, who, sizeof who);
             tcd_info("vrpn client %u (%s) connected%s (%d of %d)", c->base.id, who, c->lobbed ? " (udp lob)" : "",
                      v->set.nclients, v->set.max_clients);
         }
-        for (;;) {
-            vrw_header h;
-            const uint8_t *payload;
-            size_t used;
-            int rc = vrw_next_message(c->in + off, c->in_len - off, VRW_MAX_IN_PAYLOAD, &h, &payload, &used);
-            if (rc == VRW_NEED_MORE)
-                break;
-            if (rc < 0) {
-                client_close(v, c, "garbage on the connection (bad message length)");
-                return;
-            }
-            on_message(v, c, &h, payload);
-            off += used;
+        if (ev.udp_described) {
+            /* Send only to the host at the other end of this TCP connection, whatever
+             * address it named: a client must not be able to aim our stream at a third party. */
+            c->udp_to = c->base.peer;
+            c->udp_to.sin_port = htons(c->sess.udp_port);
+            if (c->sess.udp_ip != ntohl(c->base.peer.sin_addr.s_addr))
+                tcd_debug("vrpn client %u: UDP description names another address; using the TCP peer's",
+                          c->base.id);
         }
-        memmove(c->in, c->in + off, c->in_len - off);
-        c->in_len -= off;
+        for (int i = 0; i < ev.pings; i++)
+            send_pong(v, c);
+        if (ev.close) {
+            client_close(v, c, ev.close);
+            return;
+        }
     }
     client_flush(v, c);
 }

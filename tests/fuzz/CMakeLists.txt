@@ -38,9 +38,10 @@ include_directories(${TC_ROOT}/include ${TC_ROOT}/src)
 
 # The layers the parsers live in, globbed like the main build. transport, client and
 # tools do I/O and are not fuzzed here; of the daemon only its pure parts: the config
-# parser, the UDP subscription handler and the control-command rules; of the transport the
-# sysfs latency_timer parser.
+# parser, the UDP subscription handler, the control-command rules and the VRPN session and
+# OpenIGTLink request readers; of the transport the sysfs latency_timer parser.
 set(tc_srcs ${TC_ROOT}/src/daemon/config.c ${TC_ROOT}/src/daemon/udpsub.c ${TC_ROOT}/src/daemon/ctlcmd.c
+            ${TC_ROOT}/src/daemon/vrpnsess.c ${TC_ROOT}/src/daemon/igtlin.c
             ${TC_ROOT}/src/transport/latency.c)
 foreach(layer core io physics devices proto sim)
   file(GLOB layer_srcs CONFIGURE_DEPENDS ${TC_ROOT}/src/${layer}/*.c)

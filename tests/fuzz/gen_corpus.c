@@ -9,6 +9,8 @@
  *   scene/                     the bundled scene texts
  *   vrpn/                      a VRPN session (cookie, descriptions, Pos_Quat, text) and lobs
  *   igtl/                      OpenIGTLink TRANSFORM messages, and one of another type
+ *   vrpnsess/, igtlin/         client streams for the daemon's VRPN session and
+ *                              OpenIGTLink request readers
  * Each file starts with the harness's header bytes (see each fuzz_<name>.c).
  * Usage: gen_corpus OUTDIR   (tests/fuzz/gen-corpus runs it; the text corpora come
  * from the tools and etc/ there).
@@ -387,6 +389,15 @@ static void gen_vrpn(void)
     if (vrw_encode_text(s + n, sizeof s - n, 0, 2, 5, 6, VRW_TEXT_WARNING, "calibration reloaded", &k) == VRW_OK)
         n += k;
     put("vrpn", "session", (const uint8_t *)"", 0, s, n);
+    /* The daemon's session reader: a client that describes our tracker and the ping type
+     * and pings twice (2 bytes of piece-size seed first), and one with a bad cookie. */
+    size_t m = n;
+    vrw_header ping = {0, 1, 2, 0, 1, 9};
+    for (int i = 0; i < 2; i++)
+        if (vrw_encode(s + m, sizeof s - m, &ping, NULL, 0, &k) == VRW_OK)
+            m += k;
+    put("vrpnsess", "pings", (const uint8_t *)"\x01\x07", 2, s, m);
+    put("vrpnsess", "bad-cookie", (const uint8_t *)"\x00\x03", 2, (const uint8_t *)"vrpn: ver. 06.00  0\0\0\0\0\0", 24);
     put("vrpn", "lob", (const uint8_t *)"", 0, (const uint8_t *)"127.0.0.1 40001", 16);
     put("vrpn", "lob-hostname", (const uint8_t *)"", 0, (const uint8_t *)"tracker.lab 3883\0junk", 21);
 #endif
@@ -414,6 +425,12 @@ static void gen_igtl(void)
         n += sizeof other;
     }
     put("igtl", "stream", (const uint8_t *)"", 0, s, n);
+    put("igtlin", "stream", (const uint8_t *)"\x02\x05", 2, s, n);
+    /* a client's GET_TRANS (GetTransformMessage) request (empty body), then bytes that are not a header */
+    uint8_t get[IGW_HEADER_LEN + 60];
+    memset(get, 'x', sizeof get);
+    if (igw_header_encode(get, sizeof get, "GET_TRANS", "Client", 0, 0, igw_crc64(get, 0, 0)) == IGW_OK)
+        put("igtlin", "get-then-junk", (const uint8_t *)"\x00\x09", 2, get, sizeof get);
 #endif
 }
 
