@@ -102,6 +102,9 @@ START_TEST(pings_before_the_descriptions_or_to_another_name_are_not_ours)
     add_desc(VRW_SENDER_DESCRIPTION, 0, "Tracker1");
     add_desc(VRW_TYPE_DESCRIPTION, 0, VRW_TYPE_PING);
     add_msg(0, 0); /* the ping type, but for Tracker1 */
+    add_msg(-1, 0); /* "sender -1": our tracker was never described, so not ours either */
+    add_desc(VRW_SENDER_DESCRIPTION, -4, "Tracker0"); /* a negative id teaches nothing */
+    add_msg(-4, 0);
     tcd_vrpnsess s;
     tcd_vrpnsess_init(&s, "Tracker0");
     totals t;
@@ -127,6 +130,13 @@ START_TEST(cookies)
     ck_assert_int_eq(ev.running, 1);
     ck_assert_int_eq(ev.other_minor, 1);
     ck_assert_str_eq(ev.minor, "35");
+    /* a minor version that is not two digits (VRPN checks only the major): "??" in the log */
+    g_len = 0;
+    add_cookie("vrpn: ver. 07.\n\x1b  0");
+    tcd_vrpnsess_init(&s, "Tracker0");
+    tcd_vrpnsess_feed(&s, g_buf, g_len, &ev);
+    ck_assert_int_eq(ev.running, 1);
+    ck_assert_str_eq(ev.minor, "??");
     /* another major version, or not VRPN at all: closed with a reason */
     const char *bad[] = {"vrpn: ver. 06.38  0", "GET / HTTP/1.1\r\nHost: x\r\n"};
     for (int i = 0; i < 2; i++) {

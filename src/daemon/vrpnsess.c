@@ -25,13 +25,18 @@ static void on_message(tcd_vrpnsess *s, const vrw_header *h, const uint8_t *payl
 {
     size_t plen = h->len - VRW_HEADER_LEN;
     char name[VRW_NAME_MAX + 1];
+    /* A description gives the client's id for a name in the sender field; ids are never
+     * negative (negative types are the system's), so a negative one teaches nothing —
+     * else "sender -1" would match a tracker that was never described. */
     switch (h->type) {
     case VRW_SENDER_DESCRIPTION:
-        if (vrw_parse_description(payload, plen, name, sizeof name) == VRW_OK && strcmp(name, s->tracker) == 0)
+        if (h->sender >= 0 && vrw_parse_description(payload, plen, name, sizeof name) == VRW_OK &&
+            strcmp(name, s->tracker) == 0)
             s->tracker_sender = h->sender;
         return;
     case VRW_TYPE_DESCRIPTION:
-        if (vrw_parse_description(payload, plen, name, sizeof name) == VRW_OK && strcmp(name, VRW_TYPE_PING) == 0)
+        if (h->sender >= 0 && vrw_parse_description(payload, plen, name, sizeof name) == VRW_OK &&
+            strcmp(name, VRW_TYPE_PING) == 0)
             s->ping_type = h->sender;
         return;
     case VRW_UDP_DESCRIPTION: {
@@ -47,7 +52,7 @@ static void on_message(tcd_vrpnsess *s, const vrw_header *h, const uint8_t *payl
     default:
         break;
     }
-    if (h->type >= 0 && h->type == s->ping_type && h->sender == s->tracker_sender)
+    if (s->ping_type >= 0 && s->tracker_sender >= 0 && h->type == s->ping_type && h->sender == s->tracker_sender)
         ev->pings++;
     /* anything else (other devices' messages, log descriptions, ...): ignored */
 }
@@ -79,8 +84,11 @@ size_t tcd_vrpnsess_feed(tcd_vrpnsess *s, const uint8_t *b, size_t n, tcd_vrpnse
             return n;
         }
         if (rc == VRW_MINOR_VERSION) {
+            /* VRPN compares only through the major version's '.', so the minor's two bytes
+             * can be anything: digits are reported, anything else as "??" (it goes to a log). */
             ev->other_minor = 1;
-            memcpy(ev->minor, s->in + 14, 2);
+            int digits = s->in[14] >= '0' && s->in[14] <= '9' && s->in[15] >= '0' && s->in[15] <= '9';
+            memcpy(ev->minor, digits ? (const char *)s->in + 14 : "??", 2);
         }
         s->state = TCD_VRPNSESS_RUN;
         ev->running = 1;

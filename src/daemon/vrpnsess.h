@@ -32,7 +32,7 @@ typedef struct {
 typedef struct {
     int running;               /* the cookie was accepted by this feed */
     int other_minor;           /* ... with another minor version than ours */
-    char minor[3];             /* that version's two digits */
+    char minor[3];             /* that version's two digits ("??" if they are not digits) */
     int pings;                 /* pings from the client to our tracker: answer each with a pong */
     int udp_described;         /* a (new) UDP description: udp_port/udp_ip are set */
     const char *close;         /* not NULL: the client broke the protocol; close it, why */

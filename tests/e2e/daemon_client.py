@@ -22,6 +22,7 @@ import argparse
 import json
 import math
 import os
+import random
 import socket
 import struct
 import sys
@@ -465,10 +466,39 @@ def cmd_remote(a):
     print(json.dumps(dict(source=ip, answered=d is not None)))
 
 
+def free_port():
+    """A port for a daemon to listen on, free for TCP and UDP on loopback right now.
+
+    Drawn at random from below the kernel's ephemeral range (ip_local_port_range), not with
+    bind(0): a port the kernel handed out once can be handed out again — as another test's
+    connecting socket's source port — between our close() and the daemon's bind()."""
+    lo = 32768
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            lo = int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        pass
+    first = 10000 if lo > 12000 else 1024
+    top = max(first + 1000, min(lo, 65536))
+    rng = random.SystemRandom()
+    for _ in range(200):
+        port = rng.randrange(first, top)
+        t = socket.socket()
+        u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            t.bind(("127.0.0.1", port))
+            u.bind(("127.0.0.1", port))
+            return port
+        except OSError:
+            continue
+        finally:
+            t.close()
+            u.close()
+    raise RuntimeError("no free port in %d..%d" % (first, top - 1))
+
+
 def cmd_free_port(a):
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    print(s.getsockname()[1])
+    print(free_port())
 
 
 def main():

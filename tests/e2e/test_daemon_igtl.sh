@@ -17,7 +17,7 @@ command -v g++ >/dev/null || fail "g++ not found"
 g++ -O1 -I/usr/include/openigtlink "$SRC/tests/interop/igtl_receive.cxx" -o "$WORK/igtl_receive" -lOpenIGTLink \
     2>"$WORK/gxx.log" || { cat "$WORK/gxx.log" >&2; fail "igtl_receive does not build"; }
 
-PORT=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+PORT=$($PY free-port)
 SOCK=$WORK/t.sock
 cat >"$WORK/igtl.conf" <<CONF
 [igtl]

@@ -7,7 +7,7 @@ command -v valgrind >/dev/null || fail "valgrind missing (scripts/deps --test in
 "$BIN/tcal-sim" grid clean --grid 4x3x2 --samples 10 -o "$WORK/g.csv" >/dev/null
 "$BIN/tcal-build" -q "$WORK/g.csv" -o "$WORK/cal.tcal"
 cp "$WORK/cal.tcal" "$WORK/live.tcal"
-PORT=$(python3 -c 'import socket; s=socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+PORT=$($PY free-port)
 : >"$WORK/empty.conf"
 OPENBLAS_NUM_THREADS=1 valgrind --quiet --error-exitcode=99 --leak-check=full --errors-for-leak-kinds=definite,indirect \
     --log-file="$WORK/vg.log" "$BIN/trackcald" --config "$WORK/empty.conf" --device sim:clean,sensors=2,rate=50 \

@@ -4,7 +4,7 @@
 # SIGTERM exit 0. The full protocol check is tests/py/test_vrpn_decoder.py.
 . "$(dirname "$0")/daemon_lib.sh"
 
-PORT=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])')
+PORT=$($PY free-port)
 SOCK=$WORK/t.sock
 printf '[vrpn]\nvrpn = %s\nvrpn_tracker = Flock0\n' "$PORT" >"$WORK/vrpn.conf"
 "$BIN/trackcald" --config "$WORK/vrpn.conf" --check-config >"$WORK/check.out" || fail "check-config: $(cat "$WORK/check.out")"

@@ -9,7 +9,8 @@
  * session closed; the buffer never overflows and always has room while open; the state
  * only moves COOKIE -> RUN -> CLOSED (or COOKIE -> CLOSED), "running" is reported once,
  * exactly when the cookie is accepted; pings are counted only while running and once
- * the client described both our tracker (sender) and the ping type; a close gives a
+ * the client described both our tracker (sender) and the ping type; another minor version
+ * is reported as two digits or "??"; a close gives a
  * reason and leaves the session closed, taking nothing more; a UDP description sets a
  * port. Differential: the same stream fed whole-as-it-fits gives the same outcome (state,
  * pings, UDP port, ids) as the random pieces.
@@ -17,6 +18,8 @@
 #include "fuzz_common.h"
 
 #include "daemon/vrpnsess.h"
+
+#include <ctype.h>
 #ifndef TRACKCAL_LIBFUZZER
 #include "daemon/vrpnsess.c"
 #endif
@@ -54,7 +57,8 @@ static void run(const uint8_t *in, size_t len, fuzz_rng *rng, outcome *o)
         if (before == TCD_VRPNSESS_COOKIE && s.state == TCD_VRPNSESS_RUN)
             FUZZ_CHECK(ev.running);
         if (ev.other_minor)
-            FUZZ_CHECK(ev.running && ev.minor[0] && ev.minor[1] && !ev.minor[2]);
+            FUZZ_CHECK(ev.running && !ev.minor[2] &&
+                       ((isdigit((unsigned char)ev.minor[0]) && isdigit((unsigned char)ev.minor[1])) || strcmp(ev.minor, "??") == 0));
         if (ev.pings)
             FUZZ_CHECK(s.ping_type >= 0 && s.tracker_sender >= 0 && (before == TCD_VRPNSESS_RUN || ev.running));
         FUZZ_CHECK(ev.pings >= 0);

@@ -20,6 +20,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "e2e"))
+from daemon_client import free_port  # noqa: E402  (a port outside the ephemeral range)
 BIN = os.environ.get("TCAL_BIN")
 pytestmark = pytest.mark.skipif(not BIN or not os.path.exists(os.path.join(BIN or "", "trackcald")),
                                 reason="TCAL_BIN with trackcald not set")
@@ -104,14 +106,6 @@ def raw_reader(port, seconds, out, first_send=b""):
 
 
 # ---- daemon + native stream ----------------------------------------------------------------
-
-def free_port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
-
 
 class Daemon:
     def __init__(self, tmp, device, conf):

@@ -29,6 +29,8 @@ import time
 import pytest
 
 SRC = os.environ.get("TCAL_SRC", os.path.join(os.path.dirname(__file__), "..", ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "e2e"))
+from daemon_client import free_port  # noqa: E402  (a port outside the ephemeral range)
 BIN = os.environ.get("TCAL_BIN")
 VEC_DIR = os.path.join(SRC, "proto", "vectors")
 
@@ -413,14 +415,6 @@ def test_tcal_listen_unix_stream_split_writes():
             srv.close()
 
 
-def free_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def test_tcal_listen_against_trackcald():
     """Interop with the real daemon (its sim device): both transports, CSV checked here."""
     exe = listen_bin()
@@ -428,7 +422,7 @@ def test_tcal_listen_against_trackcald():
     if not os.access(daemon, os.X_OK):
         pytest.skip("trackcald not built")
     with tempfile.TemporaryDirectory() as d:
-        sock, port = os.path.join(d, "t.sock"), free_udp_port()
+        sock, port = os.path.join(d, "t.sock"), free_port()
         log = open(os.path.join(d, "daemon.log"), "w")
         proc = subprocess.Popen([daemon, "--device", "sim:clean,sensors=3,rate=100", "--unix", sock,
                                  "--udp", "127.0.0.1:%d" % port], stderr=log)

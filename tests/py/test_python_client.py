@@ -30,6 +30,8 @@ import time
 import pytest
 
 SRC = os.path.abspath(os.environ.get("TCAL_SRC", os.path.join(os.path.dirname(__file__), "..", "..")))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "e2e"))
+from daemon_client import free_port  # noqa: E402  (a port outside the ephemeral range)
 BIN = os.environ.get("TCAL_BIN")
 PKG = os.path.join(SRC, "clients", "python")
 sys.path.insert(0, os.path.join(PKG, "src"))
@@ -149,19 +151,11 @@ def test_decoder_is_total_on_hostile_input():
 
 # ---------------------------------------------------------------- against trackcald
 
-def free_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 class Daemon:
     def __init__(self, tmp):
         self.tmp = tmp
         self.sock = os.path.join(tmp, "s.sock")
-        self.port = free_udp_port()
+        self.port = free_port()
         self.log = os.path.join(tmp, "daemon.log")
         self.cal = os.path.join(tmp, "cal.tcal")
         self.good = os.path.join(tmp, "good.tcal")
@@ -336,7 +330,7 @@ def test_udp_resubscribes_after_losing_the_lease(level3):
 
 
 def test_udp_timeout_when_nobody_listens():
-    port = free_udp_port()
+    port = free_port()
     t0 = time.monotonic()
     with pytest.raises(TimeoutError):
         trackcal.subscribe_udp("127.0.0.1", port, timeout=0.8)
@@ -597,7 +591,7 @@ def test_multicast_receive_only():
         pytest.fail("TCAL_BIN not set")
     if subprocess.run(["ip", "route", "get", "239.255.42.7"], capture_output=True).returncode != 0:
         pytest.skip("no route for 224.0.0.0/4 on this machine")
-    port = free_udp_port()
+    port = free_port()
     tmp = tempfile.mkdtemp(prefix="tcal-pymc.")
     conf = os.path.join(tmp, "mc.conf")
     with open(conf, "w") as f:

@@ -17,19 +17,13 @@ import time
 import pytest
 
 SRC = os.path.abspath(os.environ.get("TCAL_SRC", os.path.join(os.path.dirname(__file__), "..", "..")))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "e2e"))
+from daemon_client import free_port  # noqa: E402  (a port outside the ephemeral range)
 BIN = os.environ.get("TCAL_BIN")
 sys.path.insert(0, os.path.join(SRC, "clients", "python", "src"))
 from trackcal import protocol as P  # noqa: E402
 
 SENSORS = 16
-
-
-def free_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def messages(dgram):
@@ -82,7 +76,7 @@ def daemon():
     if not BIN or not os.path.exists(os.path.join(BIN, "trackcald")):
         pytest.fail("TCAL_BIN must point at the build's bin directory with trackcald")
     tmp = tempfile.mkdtemp(prefix="tcal-large-")
-    port = free_udp_port()
+    port = free_port()
     open(os.path.join(tmp, "empty.conf"), "w").close()
     log = open(os.path.join(tmp, "daemon.log"), "w")
     proc = subprocess.Popen([os.path.join(BIN, "trackcald"), "--config", os.path.join(tmp, "empty.conf"),

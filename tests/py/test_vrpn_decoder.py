@@ -12,12 +12,15 @@ import select
 import socket
 import struct
 import subprocess
+import sys
 import tempfile
 import threading
 import time
 
 import pytest
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "e2e"))
+from daemon_client import free_port  # noqa: E402  (a port outside the ephemeral range)
 BIN = os.environ.get("TCAL_BIN")
 pytestmark = pytest.mark.skipif(not BIN or not os.path.exists(os.path.join(BIN or "", "trackcald")),
                                 reason="TCAL_BIN with trackcald not set")
@@ -147,24 +150,6 @@ class Peer:
 
 
 # ---- the daemon and the native stream --------------------------------------------------
-
-def free_port():
-    """A port free for both TCP and UDP."""
-    for _ in range(50):
-        t = socket.socket()
-        t.bind(("127.0.0.1", 0))
-        port = t.getsockname()[1]
-        u = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            u.bind(("127.0.0.1", port))
-        except OSError:
-            continue
-        finally:
-            u.close()
-            t.close()
-        return port
-    raise RuntimeError("no free port")
-
 
 class Daemon:
     def __init__(self, tmp, device, conf=""):
