@@ -206,6 +206,12 @@ int tcd_daemon_init(tcd_daemon *d)
         tcd_err("device: %s", err);
         return -1;
     }
+    /* The Unix socket is bound last (below), but a second daemon is told first. */
+    int stale;
+    if (d->cfg.unix_path[0] && tcd_unixpub_check_free(d->cfg.unix_path, &stale, err, sizeof err) < 0) {
+        tcd_err("unix socket: %s", err);
+        return -1;
+    }
     if (d->cfg.udp_host[0] || d->cfg.multicast_group[0]) {
         if (tcd_udppub_create(d, &d->udppub, err, sizeof err) < 0) {
             tcd_err("%s", err);

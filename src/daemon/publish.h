@@ -14,6 +14,10 @@
 
 /* ---- Unix stream socket ---- */
 int tcd_unixpub_create(tcd_daemon *d, tcd_unixpub **out_pub, char *err, size_t errlen);
+/* Before any listener opens: 0 if path is free (absent, or a socket nobody answers on:
+ * *out_stale = 1, a crashed daemon's), -1 with err if another trackcald answers on it or
+ * it is not a socket — so a second daemon says that, not "address in use" for UDP. */
+int tcd_unixpub_check_free(const char *path, int *out_stale, char *err, size_t errlen);
 /* Close every connection and remove the socket file. */
 void tcd_unixpub_destroy(tcd_unixpub *pub);
 /* Poll entries: fills at most max, returns how many; dispatch gets the same slice back. */

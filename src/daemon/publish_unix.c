@@ -142,6 +142,36 @@ static void client_send_status(tcd_unixpub *pub, uclient *c, int64_t now_ns)
     client_send_msg(c, &m, now_ns);
 }
 
+int tcd_unixpub_check_free(const char *path, int *out_stale, char *err, size_t errlen)
+{
+    *out_stale = 0;
+    struct sockaddr_un sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sun_family = AF_UNIX;
+    if (strlen(path) >= sizeof sa.sun_path) {
+        snprintf(err, errlen, "%s: path too long", path);
+        return -1;
+    }
+    memcpy(sa.sun_path, path, strlen(path) + 1);
+    struct stat st;
+    if (lstat(path, &st) != 0)
+        return 0;
+    if (!S_ISSOCK(st.st_mode)) {
+        snprintf(err, errlen, "%s exists and is not a socket", path);
+        return -1;
+    }
+    int probe = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
+    int live = probe >= 0 && connect(probe, (struct sockaddr *)&sa, sizeof sa) == 0;
+    if (probe >= 0)
+        close(probe);
+    if (live) {
+        snprintf(err, errlen, "%s is in use by another running trackcald", path);
+        return -1;
+    }
+    *out_stale = 1;
+    return 0;
+}
+
 int tcd_unixpub_create(tcd_daemon *d, tcd_unixpub **out_pub, char *err, size_t errlen)
 {
     const tcd_config *cfg = &d->cfg;
@@ -172,22 +202,11 @@ int tcd_unixpub_create(tcd_daemon *d, tcd_unixpub **out_pub, char *err, size_t e
         goto fail;
     }
     /* A socket file left by a crashed daemon is removed; one a live daemon answers on is not. */
-    struct stat st;
-    if (lstat(sa.sun_path, &st) == 0) {
-        if (!S_ISSOCK(st.st_mode)) {
-            snprintf(err, errlen, "%s exists and is not a socket", sa.sun_path);
-            goto fail;
-        }
-        int probe = socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
-        if (probe >= 0 && connect(probe, (struct sockaddr *)&sa, sizeof sa) == 0) {
-            close(probe);
-            snprintf(err, errlen, "%s is in use by another running trackcald", sa.sun_path);
-            goto fail;
-        }
-        if (probe >= 0)
-            close(probe);
+    int stale = 0;
+    if (tcd_unixpub_check_free(sa.sun_path, &stale, err, errlen) < 0)
+        goto fail;
+    if (stale)
         unlink(sa.sun_path);
-    }
     /* Bind with a restrictive umask so the file never exists with looser permissions. */
     mode_t old = umask(0777 & ~(mode_t)cfg->unix_mode);
     int rc = bind(pub->lfd, (struct sockaddr *)&sa, sizeof sa);

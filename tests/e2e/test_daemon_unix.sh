@@ -33,6 +33,25 @@ rc=0
 grep -q "in use by another running trackcald" "$WORK/second.log" || fail "unclear message: $(cat "$WORK/second.log")"
 [ -S "$SOCK" ] || fail "second daemon removed the first one's socket"
 
+# ... also when both would publish on the same UDP port (bound before the Unix socket): the
+# message names the running daemon, not "address in use".
+UPORT=$($PY free-port)
+"$BIN/trackcald" --config "$WORK/empty.conf" --device sim:clean --unix "$WORK/u.sock" --udp "127.0.0.1:$UPORT" \
+    2>"$WORK/udp1.log" &
+UDP1=$!
+EXTRA_PIDS=$UDP1
+for _ in $(seq 200); do [ -S "$WORK/u.sock" ] && break; sleep 0.05; done
+[ -S "$WORK/u.sock" ] || fail "daemon with UDP did not start: $(cat "$WORK/udp1.log")"
+rc=0
+"$BIN/trackcald" --config "$WORK/empty.conf" --device sim:clean --unix "$WORK/u.sock" --udp "127.0.0.1:$UPORT" \
+    2>"$WORK/udp2.log" || rc=$?
+[ "$rc" -ne 0 ] || fail "second daemon with the same UDP port started"
+grep -q "in use by another running trackcald" "$WORK/udp2.log" && ! grep -q "Address already in use" "$WORK/udp2.log" \
+    || fail "second daemon with UDP: $(cat "$WORK/udp2.log")"
+kill -TERM "$UDP1"
+wait "$UDP1" || fail "daemon with UDP did not stop cleanly: $(cat "$WORK/udp1.log")"
+EXTRA_PIDS=""
+
 stop_daemon
 [ ! -e "$SOCK" ] || fail "socket file left behind after SIGTERM"
 grep -q "SIGTERM: shutting down" "$WORK/daemon.log" || fail "no shutdown log line"
