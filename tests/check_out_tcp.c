@@ -12,6 +12,7 @@
 #include <check.h>
 #include <errno.h>
 #include <fcntl.h>
+#include <ifaddrs.h>
 #include <poll.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -72,27 +73,34 @@ END_TEST
 #define BIG (1 << 20)
 
 /* A socket that takes part of the queue: the rest stays, in order; bytes queued into the
- * room that freed wrap around the ring's end and still arrive after the first ones. */
+ * room that freed land at the ring's end and wrap to its front (both copies of put), and
+ * still arrive after the first ones (both iovecs of flush). */
 START_TEST(outq_partial_send_and_wrap)
 {
     int sv[2];
     ck_assert_int_eq(socketpair(AF_UNIX, SOCK_STREAM | SOCK_NONBLOCK, 0, sv), 0);
+    int small = 16384; /* whatever the host's default: the send is partial */
+    ck_assert_int_eq(setsockopt(sv[0], SOL_SOCKET, SO_SNDBUF, &small, sizeof small), 0);
     tcd_outq q;
     ck_assert_int_eq(tcd_outq_init(&q, BIG), 0);
     static uint8_t src[2 * BIG], got[2 * BIG];
     for (size_t i = 0; i < sizeof src; i++)
         src[i] = (uint8_t)(i * 7 + i / 251);
-    ck_assert_int_eq(tcd_outq_put(&q, src, BIG), 0);
+    size_t queued = BIG - 1000; /* the tail ends 1000 bytes before the ring's end */
+    ck_assert_int_eq(tcd_outq_put(&q, src, queued), 0);
     ck_assert_int_eq(tcd_outq_flush(&q, sv[0]), 0); /* EAGAIN: not a failure */
     ck_assert_uint_gt(q.len, 0);
-    ck_assert_uint_lt(q.len, BIG);
-    size_t sent = BIG - q.len, queued = BIG;
+    size_t sent = queued - q.len;
     ck_assert_uint_eq(q.head, sent);
-    /* Refill the room the send freed: this piece starts at the end and wraps to the front. */
-    size_t more = sent;
+    /* The 1000 bytes left at the end and the room the send freed at the front: the piece
+     * is split across the wrap and the ring is full. */
+    size_t more = 1000 + sent;
     ck_assert_int_eq(tcd_outq_put(&q, src + queued, more), 0);
+    ck_assert_mem_eq(q.buf + (BIG - 1000), src + queued, 1000);
+    ck_assert_mem_eq(q.buf, src + queued + 1000, more - 1000);
     queued += more;
     ck_assert_uint_eq(q.len, BIG);
+    ck_assert_int_eq(tcd_outq_put(&q, src, 1), -1); /* full */
     size_t have = 0;
     while (have < queued) {
         ssize_t r = read(sv[1], got + have, sizeof got - have);
@@ -240,7 +248,7 @@ START_TEST(set_coalesces_writes_within_the_interval)
     set_up(&s, 4, 10 * MS);
     int a = connect_to(port_of(s.lfd));
     test_client *c = accept_one(&s);
-    ck_assert_int_eq((int)tcd_tcpset_deadline(&s) == (int)INT64_MAX, 1);
+    ck_assert(tcd_tcpset_deadline(&s) == INT64_MAX);
     const uint8_t f[4] = {1, 2, 3, 4};
     int64_t t = g_now;
     tcd_tcpset_frame(&s, &c->base, f, 4, t); /* first frame: written (last write was 0) */
@@ -293,11 +301,27 @@ START_TEST(set_drops_a_client_that_does_not_read)
 }
 END_TEST
 
+/* A local address that is not loopback, for a peer the allow rule can refuse. */
+static int local_ipv4(struct in_addr *out)
+{
+    struct ifaddrs *ifs, *i;
+    if (getifaddrs(&ifs) != 0)
+        return 0;
+    int found = 0;
+    for (i = ifs; i && !found; i = i->ifa_next)
+        if (i->ifa_addr && i->ifa_addr->sa_family == AF_INET &&
+            (ntohl(((struct sockaddr_in *)i->ifa_addr)->sin_addr.s_addr) >> 24) != 127) {
+            *out = ((struct sockaddr_in *)i->ifa_addr)->sin_addr;
+            found = 1;
+        }
+    freeifaddrs(ifs);
+    return found;
+}
+
 START_TEST(set_refuses_peers_outside_the_allowed_networks)
 {
-    tcd_tcpset s;
-    set_up(&s, 4, 0);
-    /* Loopback is always allowed, other addresses only inside [udp] allow. */
+    /* The rule: loopback always, other addresses only inside [udp] allow. */
+    tcd_config_defaults(&g_cfg);
     struct sockaddr_in other = {.sin_family = AF_INET};
     inet_pton(AF_INET, "192.0.2.7", &other.sin_addr);
     ck_assert_int_eq(tcd_peer_allowed(&g_cfg, &other), 0);
@@ -308,10 +332,83 @@ START_TEST(set_refuses_peers_outside_the_allowed_networks)
     ck_assert_int_eq(tcd_peer_allowed(&g_cfg, &other), 0);
     inet_pton(AF_INET, "127.1.2.3", &other.sin_addr);
     ck_assert_int_eq(tcd_peer_allowed(&g_cfg, &other), 1);
-    /* Nothing waiting: -1, and no rest (EAGAIN is harmless). */
+
+    /* The set: a connection from this host's own non-loopback address is refused (closed,
+     * logged), the loopback one behind it accepted. CI machines have such an address; a
+     * host without one fails here rather than pass untested. */
+    struct in_addr me;
+    ck_assert_msg(local_ipv4(&me), "no non-loopback IPv4 address on this host");
+    tcd_tcpset s;
+    g_log[0] = 0;
+    g_now = 1000 * MS;
+    tcd_config_defaults(&g_cfg);
+    g_cfg.client_buffer = 4096;
+    memset(&s, 0, sizeof s);
+    s.what = "test";
+    s.client_size = sizeof(test_client);
+    char err[256];
+    ck_assert_msg(tcd_tcpset_init(&s, &g_cfg, "0.0.0.0", 0, 4, 0, err, sizeof err) == 0, "%s", err);
+    int port = port_of(s.lfd);
+    int far = socket(AF_INET, SOCK_STREAM, 0);
+    struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port), .sin_addr = me};
+    ck_assert_int_eq(connect(far, (struct sockaddr *)&a, sizeof a), 0); /* source address: me */
+    int near = connect_to(port);
+    struct pollfd p = tcd_tcpset_listen_pollfd(&s);
+    ck_assert_int_eq(poll(&p, 1, 2000), 1);
+    usleep(50000); /* both in the backlog */
     struct sockaddr_in peer;
+    int fd = tcd_tcpset_accept(&s, g_now, &peer);
+    ck_assert_int_ge(fd, 0);
+    ck_assert_uint_eq(ntohl(peer.sin_addr.s_addr) >> 24, 127); /* the far one was skipped */
+    ck_assert_msg(strstr(g_log, "test: refused TCP connection from") && strstr(g_log, "(not an allowed network)"),
+                  "%s", g_log);
+    char c;
+    ck_assert_int_eq((int)read(far, &c, 1), 0); /* closed by us */
+    close(fd);
+    close(far);
+    close(near);
+    /* Nothing waiting: -1, and no rest (EAGAIN is harmless). */
     ck_assert_int_eq(tcd_tcpset_accept(&s, g_now, &peer), -1);
     ck_assert_int_eq(tcd_tcpset_listen_pollfd(&s).events, POLLIN);
+    tcd_tcpset_fini(&s);
+}
+END_TEST
+
+/* A reset during a read or a write closes with its reason; several dead clients reap
+ * together; dead clients hold no deadline; interval 0 never sets one. */
+START_TEST(set_resets_and_reaping)
+{
+    tcd_tcpset s;
+    set_up(&s, 4, 0);
+    int port = port_of(s.lfd);
+    int a = connect_to(port), b = connect_to(port), c = connect_to(port);
+    test_client *ca = accept_one(&s), *cb = accept_one(&s), *cc = accept_one(&s);
+    /* a: reset (SO_LINGER 0 sends RST) -> recv says ECONNRESET */
+    struct linger lg = {1, 0};
+    setsockopt(a, SOL_SOCKET, SO_LINGER, &lg, sizeof lg);
+    close(a);
+    struct pollfd p = {.fd = ca->base.fd, .events = POLLIN};
+    ck_assert_int_eq(poll(&p, 1, 2000), 1);
+    uint8_t buf[16];
+    ck_assert_int_eq((int)tcd_tcpset_recv(&s, &ca->base, buf, sizeof buf), -1);
+    ck_assert_msg(strstr(g_log, "test client 1 (") && strstr(g_log, "disconnected (reset)"), "%s", g_log);
+    /* b: the peer reset, then we write: the flush fails and closes it */
+    setsockopt(b, SOL_SOCKET, SO_LINGER, &lg, sizeof lg);
+    close(b);
+    usleep(50000);
+    const uint8_t f[8] = {0};
+    for (int i = 0; i < 3 && !cb->base.dead; i++)
+        tcd_tcpset_frame(&s, &cb->base, f, sizeof f, g_now + i);
+    ck_assert_int_eq(cb->base.dead, 1);
+    ck_assert_msg(strstr(g_log, "test client 2 (") && strstr(g_log, "write failed: "), "%s", g_log);
+    /* with interval 0, queued bytes set no deadline */
+    cc->base.out.len = 0;
+    ck_assert(tcd_tcpset_deadline(&s) == INT64_MAX);
+    tcd_tcpset_reap(&s); /* two dead at once */
+    ck_assert_int_eq(s.nclients, 1);
+    ck_assert_ptr_eq(s.clients[0], &cc->base);
+    ck_assert_int_eq(g_finis, 2);
+    close(c);
     tcd_tcpset_fini(&s);
 }
 END_TEST
@@ -369,6 +466,7 @@ int main(void)
     tcase_add_test(tc, set_coalesces_writes_within_the_interval);
     tcase_add_test(tc, set_drops_a_client_that_does_not_read);
     tcase_add_test(tc, set_refuses_peers_outside_the_allowed_networks);
+    tcase_add_test(tc, set_resets_and_reaping);
     tcase_add_test(tc, set_is_capped);
     tcase_add_test(tc, accept_rest_after_emfile);
     suite_add_tcase(s, tc);

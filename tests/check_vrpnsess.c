@@ -13,6 +13,7 @@ static size_t g_len;
 
 static void add_cookie(const char *text)
 {
+    ck_assert_uint_le(strlen(text), VRW_COOKIE_LEN);
     memset(g_buf + g_len, 0, VRW_COOKIE_LEN);
     memcpy(g_buf + g_len, text, strlen(text));
     g_len += VRW_COOKIE_LEN;
@@ -138,7 +139,7 @@ START_TEST(cookies)
     ck_assert_int_eq(ev.running, 1);
     ck_assert_str_eq(ev.minor, "??");
     /* another major version, or not VRPN at all: closed with a reason */
-    const char *bad[] = {"vrpn: ver. 06.38  0", "GET / HTTP/1.1\r\nHost: x\r\n"};
+    const char *bad[] = {"vrpn: ver. 06.38  0", "GET / HTTP/1.1\r\nHost: \r\n"};
     for (int i = 0; i < 2; i++) {
         g_len = 0;
         add_cookie(bad[i]);
@@ -207,6 +208,52 @@ START_TEST(a_bad_length_closes_and_room_is_bounded)
 }
 END_TEST
 
+static void add_udp_desc(int32_t port, const char *payload, size_t n)
+{
+    vrw_header h = {0, 1, 2, port, VRW_UDP_DESCRIPTION, 5};
+    size_t k;
+    ck_assert_int_eq(vrw_encode(g_buf + g_len, sizeof g_buf - g_len, &h, (const uint8_t *)payload, n, &k), VRW_OK);
+    g_len += k;
+}
+
+START_TEST(udp_descriptions_and_redescriptions)
+{
+    g_len = 0;
+    add_cookie("vrpn: ver. 07.38  0");
+    add_udp_desc(0, "127.0.0.1", 10);          /* port 0 */
+    add_udp_desc(70000, "127.0.0.1", 10);      /* port over 65535 */
+    add_udp_desc(4000, "tracker.lab", 12);     /* not a dotted IPv4 */
+    add_udp_desc(4000, "1.2.3", 6);            /* payload under 8 bytes */
+    add_udp_desc(4000, "127.0.0.1", 9);        /* no NUL */
+    tcd_vrpnsess s;
+    tcd_vrpnsess_init(&s, "Tracker0");
+    totals t;
+    feed_all(&s, g_buf, g_len, 7, &t);
+    ck_assert_int_eq(t.udp, 0);
+    ck_assert_uint_eq(s.udp_port, 0);
+    ck_assert_int_eq(s.state, TCD_VRPNSESS_RUN); /* ignored, not fatal */
+    /* a good one, then another replacing it */
+    g_len = 0;
+    add_udp_desc(4000, "10.0.0.1", 9);
+    add_udp_desc(4001, "10.0.0.2", 9);
+    feed_all(&s, g_buf, g_len, g_len, &t);
+    ck_assert_int_eq(t.udp, 1); /* one feed: reported once, the last one stands */
+    ck_assert_uint_eq(s.udp_port, 4001);
+    ck_assert_uint_eq(s.udp_ip, 0x0a000002u);
+    /* a client re-describing: the newest id counts */
+    g_len = 0;
+    add_desc(VRW_SENDER_DESCRIPTION, 3, "Tracker0");
+    add_desc(VRW_TYPE_DESCRIPTION, 7, VRW_TYPE_PING);
+    add_msg(3, 7);
+    add_desc(VRW_SENDER_DESCRIPTION, 5, "Tracker0");
+    add_msg(3, 7); /* the old id: not ours any more */
+    add_msg(5, 7);
+    feed_all(&s, g_buf, g_len, 11, &t);
+    ck_assert_int_eq(t.pings, 2);
+    ck_assert_int_eq(s.tracker_sender, 5);
+}
+END_TEST
+
 START_TEST(a_long_tracker_name_is_cut_at_the_wire_limit)
 {
     char name[200];
@@ -226,6 +273,7 @@ int main(void)
     tcase_add_test(tc, pings_before_the_descriptions_or_to_another_name_are_not_ours);
     tcase_add_test(tc, cookies);
     tcase_add_test(tc, a_bad_length_closes_and_room_is_bounded);
+    tcase_add_test(tc, udp_descriptions_and_redescriptions);
     tcase_add_test(tc, a_long_tracker_name_is_cut_at_the_wire_limit);
     suite_add_tcase(s, tc);
     SRunner *sr = srunner_create(s);

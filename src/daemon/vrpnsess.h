@@ -14,6 +14,9 @@
 
 /* Unparsed input a session holds: one largest accepted message (header, payload, padding). */
 #define TCD_VRPNSESS_IN_CAP (VRW_HEADER_LEN + VRW_MAX_IN_PAYLOAD + 8)
+/* ... so an open session always has room: what stays buffered is less than a message. */
+_Static_assert(TCD_VRPNSESS_IN_CAP > VRW_HEADER_LEN + ((VRW_MAX_IN_PAYLOAD + 7) / 8) * 8,
+               "a largest message and one more byte must fit");
 
 enum tcd_vrpnsess_state { TCD_VRPNSESS_COOKIE = 0, TCD_VRPNSESS_RUN = 1, TCD_VRPNSESS_CLOSED = 2 };
 

@@ -13,7 +13,7 @@
  * is reported as two digits or "??"; a close gives a
  * reason and leaves the session closed, taking nothing more; a UDP description sets a
  * port. Differential: the same stream fed whole-as-it-fits gives the same outcome (state,
- * pings, UDP port, ids) as the random pieces.
+ * pings, UDP address and port, ids) as the random pieces.
  */
 #include "fuzz_common.h"
 
@@ -28,6 +28,7 @@ typedef struct {
     int state, runnings, closes;
     long pings;
     uint16_t udp_port;
+    uint32_t udp_ip;
     int32_t ping_type, tracker_sender;
 } outcome;
 
@@ -82,6 +83,7 @@ static void run(const uint8_t *in, size_t len, fuzz_rng *rng, outcome *o)
     FUZZ_CHECK(o->runnings <= 1 && o->closes <= 1);
     o->state = s.state;
     o->udp_port = s.udp_port;
+    o->udp_ip = s.udp_ip;
     o->ping_type = s.ping_type;
     o->tracker_sender = s.tracker_sender;
 }
@@ -96,6 +98,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     run(data + 2, size - 2, &rng, &a);
     run(data + 2, size - 2, NULL, &b);
     FUZZ_CHECK(a.state == b.state && a.runnings == b.runnings && a.closes == b.closes && a.pings == b.pings);
-    FUZZ_CHECK(a.udp_port == b.udp_port && a.ping_type == b.ping_type && a.tracker_sender == b.tracker_sender);
+    FUZZ_CHECK(a.udp_port == b.udp_port && a.udp_ip == b.udp_ip);
+    FUZZ_CHECK(a.ping_type == b.ping_type && a.tracker_sender == b.tracker_sender);
     return 0;
 }
