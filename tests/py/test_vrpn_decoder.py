@@ -350,6 +350,26 @@ def test_udp_lob_path(tmp):
     check_against_native(via_udp, native["rows"])
 
 
+def test_udp_description_cannot_aim_the_stream_elsewhere(tmp):
+    """A UDP description naming another host: the reports still go to the host at the other
+    end of the TCP connection (here: our socket on 127.0.0.1), never to the named one."""
+    d = Daemon(tmp, "sim:clean,sensors=1,rate=100")
+    try:
+        s = socket.create_connection(("127.0.0.1", d.port))
+        peer = Peer(s)
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        udp.bind(("127.0.0.1", 0))
+        peer.udp = udp
+        peer.handshake()
+        s.sendall(frame(udp.getsockname()[1], UDP_DESC, b"192.0.2.77\0"))
+        peer.pump(1.0)
+        s.close()
+    finally:
+        assert d.stop() == 0
+    via_udp = [m for via, m in peer.of_type("vrpn_Tracker Pos_Quat") if via == "udp"]
+    assert len(via_udp) >= 40, "reports should reach the TCP peer's host over UDP (%d)" % len(via_udp)
+
+
 def test_bad_clients_do_not_disturb(tmp):
     # Small queues so the non-reading client fills its own quickly.
     d = Daemon(tmp, "sim:clean,sensors=4,rate=240", conf="[unix]\nclient_buffer = 8192\n")
