@@ -22,11 +22,9 @@
 enum { T_POS_QUAT = 0, T_PONG = 1, T_TEXT = 2, NTYPES };
 static const char *const type_names[NTYPES] = {VRW_TYPE_POS_QUAT, VRW_TYPE_PONG, VRW_TYPE_TEXT};
 
-enum vstate { VC_CONNECTING, VC_COOKIE, VC_RUN };
-
 typedef struct {
     tcd_tcpclient base;        /* first: the set's part */
-    int state;                 /* enum vstate */
+    int connecting;            /* a connect-back in progress: the session has not begun */
     int lobbed;                /* we connected back after a UDP lob */
     int64_t deadline_ns;       /* handshake timeout; 0 once running */
     tcd_vrpnsess sess;         /* what the client sent, parsed */
@@ -76,12 +74,12 @@ static void send_greeting(tcd_vrpnout *v, vclient *c)
     client_flush(v, c);
 }
 
-static vclient *client_new(tcd_vrpnout *v, int fd, const struct sockaddr_in *peer, int state, int64_t now_ns)
+static vclient *client_new(tcd_vrpnout *v, int fd, const struct sockaddr_in *peer, int connecting, int64_t now_ns)
 {
     vclient *c = (vclient *)tcd_tcpset_add(&v->set, fd, peer);
     if (!c)
         return NULL;
-    c->state = state;
+    c->connecting = connecting;
     c->deadline_ns = now_ns + HANDSHAKE_NS;
     tcd_vrpnsess_init(&c->sess, v->d->cfg.vrpn_tracker);
     return c;
@@ -148,7 +146,7 @@ int tcd_vrpnout_pollfds(tcd_vrpnout *v, struct pollfd *pfd, int max)
         c->base.pfd_index = -1;
         if (n == max)
             continue;
-        short ev = c->state == VC_CONNECTING ? POLLOUT : POLLIN;
+        short ev = c->connecting ? POLLOUT : POLLIN;
         if (c->base.out.len > 0)
             ev |= POLLOUT;
         c->base.pfd_index = n;
@@ -196,7 +194,6 @@ static void client_readable(tcd_vrpnout *v, vclient *c)
         if (ev.other_minor)
             tcd_info("vrpn client %u: VRPN minor version %.2s (we speak 07.38)", c->base.id, ev.minor);
         if (ev.running) {
-            c->state = VC_RUN;
             c->deadline_ns = 0;
             char who[48];
             tcd_peer_name(&c->base.peer, who, sizeof who);
@@ -233,7 +230,7 @@ static void client_connected(tcd_vrpnout *v, vclient *c)
         client_close(v, c, why);
         return;
     }
-    c->state = VC_COOKIE;
+    c->connecting = 0;
     send_greeting(v, c);
 }
 
@@ -242,7 +239,7 @@ static void accept_clients(tcd_vrpnout *v, int64_t now_ns)
     struct sockaddr_in peer;
     int fd;
     while ((fd = tcd_tcpset_accept(&v->set, now_ns, &peer)) >= 0) {
-        vclient *c = client_new(v, fd, &peer, VC_COOKIE, now_ns);
+        vclient *c = client_new(v, fd, &peer, 0, now_ns);
         if (c)
             send_greeting(v, c);
     }
@@ -304,7 +301,7 @@ static void read_lobs(tcd_vrpnout *v, int64_t now_ns)
             close(fd);
             continue;
         }
-        vclient *c = client_new(v, fd, &to, VC_CONNECTING, now_ns);
+        vclient *c = client_new(v, fd, &to, 1, now_ns);
         if (!c)
             continue;
         c->lobbed = 1;
@@ -320,14 +317,14 @@ void tcd_vrpnout_dispatch(tcd_vrpnout *v, const struct pollfd *pfd, int n, int64
         if (c->base.dead)
             continue;
         if (c->deadline_ns && now_ns >= c->deadline_ns) {
-            client_close(v, c, c->state == VC_CONNECTING ? "connect back timed out" : "handshake timed out");
+            client_close(v, c, c->connecting ? "connect back timed out" : "handshake timed out");
             continue;
         }
         tcd_tcpset_flush_held(&v->set, &c->base, now_ns); /* reports held back by vrpn_tcp_interval */
         int k = c->base.pfd_index;
         if (c->base.dead || k < 2 || k >= n || pfd[k].fd != c->base.fd || !pfd[k].revents)
             continue;
-        if (c->state == VC_CONNECTING) {
+        if (c->connecting) {
             if (pfd[k].revents & (POLLOUT | POLLERR | POLLHUP))
                 client_connected(v, c);
             continue;
@@ -371,7 +368,7 @@ void tcd_vrpnout_frame(tcd_vrpnout *v, const tcw_pose *poses, int n)
     }
     for (int i = 0; i < v->set.nclients; i++) {
         vclient *c = client_at(v, i);
-        if (c->base.dead || c->state != VC_RUN)
+        if (c->base.dead || c->sess.state != TCD_VRPNSESS_RUN)
             continue;
         if (c->udp_to.sin_port) {
             /* The low-latency path: one datagram per frame (16 x 88 bytes fits in 1472). */
@@ -409,7 +406,7 @@ void tcd_vrpnout_status_changed(tcd_vrpnout *v)
         return;
     for (int i = 0; i < v->set.nclients; i++) {
         vclient *c = client_at(v, i);
-        if (c->base.dead || c->state != VC_RUN)
+        if (c->base.dead || c->sess.state != TCD_VRPNSESS_RUN)
             continue;
         client_put(v, c, buf, len);
         client_flush(v, c);
