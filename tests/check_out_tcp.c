@@ -122,20 +122,11 @@ END_TEST
 typedef struct {
     tcd_tcpclient base;
     uint64_t frames;
-    char *extra;
 } test_client;
-
-static int g_finis;
 
 static void describe(const tcd_tcpclient *b, char *buf, size_t len)
 {
     snprintf(buf, len, "%llu frames sent", (unsigned long long)((const test_client *)b)->frames);
-}
-
-static void fini_client(tcd_tcpclient *b)
-{
-    free(((test_client *)b)->extra);
-    g_finis++;
 }
 
 static tcd_config g_cfg;
@@ -144,14 +135,12 @@ static void set_up(tcd_tcpset *s, int max, int64_t interval_ns)
 {
     g_log[0] = 0;
     g_now = 1000 * MS;
-    g_finis = 0;
     tcd_config_defaults(&g_cfg);
     g_cfg.client_buffer = 4096;
     memset(s, 0, sizeof *s);
     s->what = "test";
     s->client_size = sizeof(test_client);
     s->describe = describe;
-    s->fini_client = fini_client;
     char err[256];
     ck_assert_msg(tcd_tcpset_init(s, &g_cfg, "127.0.0.1", 0, max, interval_ns, err, sizeof err) == 0, "%s", err);
 }
@@ -198,7 +187,6 @@ START_TEST(set_accepts_counts_and_logs_the_close)
     ck_assert_uint_eq(cb->base.id, 2);
     ck_assert_int_eq(s.nclients, 2);
     ck_assert_int_eq(tcd_tcpset_listen_pollfd(&s).events, 0); /* full: not polled */
-    ca->extra = strdup("owned by the output");
 
     /* A frame goes out at once without an interval. */
     const uint8_t frame[5] = {'h', 'e', 'l', 'l', 'o'};
@@ -229,15 +217,14 @@ START_TEST(set_accepts_counts_and_logs_the_close)
     tcd_tcpset_close(&s, &ca->base, "again");
     ck_assert_uint_eq(strlen(g_log), len);
 
-    /* Reaping frees the dead one (and the output's part), keeps the other; room again. */
+    /* Reaping frees the dead one (ASan: no leak, no use after free), keeps the other; room again. */
     tcd_tcpset_reap(&s);
     ck_assert_int_eq(s.nclients, 1);
     ck_assert_ptr_eq(s.clients[0], &cb->base);
-    ck_assert_int_eq(g_finis, 1);
     ck_assert_int_eq(tcd_tcpset_listen_pollfd(&s).events, POLLIN);
     close(b);
     tcd_tcpset_fini(&s);
-    ck_assert_int_eq(g_finis, 2);
+    ck_assert_int_eq(s.nclients, 0);
     ck_assert_int_eq(s.lfd, -1);
 }
 END_TEST
@@ -407,7 +394,6 @@ START_TEST(set_resets_and_reaping)
     tcd_tcpset_reap(&s); /* two dead at once */
     ck_assert_int_eq(s.nclients, 1);
     ck_assert_ptr_eq(s.clients[0], &cc->base);
-    ck_assert_int_eq(g_finis, 2);
     close(c);
     tcd_tcpset_fini(&s);
 }

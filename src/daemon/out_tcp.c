@@ -175,8 +175,6 @@ static void client_free(tcd_tcpset *s, tcd_tcpclient *c)
 {
     if (c->fd >= 0)
         close(c->fd);
-    if (s->fini_client)
-        s->fini_client(c);
     tcd_outq_fini(&c->out);
     free(c);
 }

@@ -71,11 +71,9 @@ typedef struct {
     size_t client_size;        /* sizeof the output's client struct */
     /* The output's counters for the line logged when a client goes, e.g. "5 poses sent". */
     void (*describe)(const tcd_tcpclient *c, char *buf, size_t len);
-    /* Frees what the output's part of a client owns (NULL: nothing). */
-    void (*fini_client)(tcd_tcpclient *c);
 } tcd_tcpset;
 
-/* what, client_size, describe and fini_client are set by the caller beforehand; this opens
+/* what, client_size and describe are set by the caller beforehand; this opens
  * the listener on host:port and allocates room for max_clients. */
 int tcd_tcpset_init(tcd_tcpset *s, const tcd_config *cfg, const char *host, int port, int max_clients,
                     int64_t interval_ns, char *err, size_t errlen);
