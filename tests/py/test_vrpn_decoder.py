@@ -350,6 +350,36 @@ def test_udp_lob_path(tmp):
     check_against_native(via_udp, native["rows"])
 
 
+def test_silent_clients_and_failed_connect_backs_are_let_go(tmp):
+    """A client that connects and never sends its cookie holds its place for the 10 s
+    handshake time only; a lob whose port nobody listens on ends in a logged failure, not a
+    client slot held open."""
+    d = Daemon(tmp, "sim:clean,sensors=1,rate=50")
+    try:
+        silent = socket.create_connection(("127.0.0.1", d.port))
+        t0 = time.monotonic()
+        # a TCP port with nobody listening: bind, never listen
+        dead = socket.socket()
+        dead.bind(("127.0.0.1", 0))
+        lob = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        lob.sendto(b"127.0.0.1 %d\0" % dead.getsockname()[1], ("127.0.0.1", d.port))
+        silent.settimeout(15)
+        got = b""
+        while True:  # the server's cookie and descriptions, then EOF
+            chunk = silent.recv(65536)
+            if not chunk:
+                break
+            got += chunk
+        waited = time.monotonic() - t0
+        log = d.logtext()
+    finally:
+        assert d.stop() == 0
+    assert got.startswith(COOKIE)
+    assert 9.5 <= waited <= 13.0, "closed after %.1f s (handshake time 10 s)" % waited
+    assert "handshake timed out" in log, log
+    assert "connect back failed: Connection refused" in log, log
+
+
 def test_udp_description_cannot_aim_the_stream_elsewhere(tmp):
     """A UDP description naming another host: the reports still go to the host at the other
     end of the TCP connection (here: our socket on 127.0.0.1), never to the named one."""
