@@ -112,6 +112,13 @@ class Peer:
             out += describe(SENDER_DESC, 5, self.name) + describe(TYPE_DESC, 9, "vrpn_Base ping_message")
         self.sock.sendall(out)
 
+    def describe_udp(self, named_ip):
+        """Take reports over UDP: a socket on 127.0.0.1, described as VRPN clients do (our
+        port in the sender field, an address — here named_ip — as the payload)."""
+        self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.udp.bind(("127.0.0.1", 0))
+        self.sock.sendall(frame(self.udp.getsockname()[1], UDP_DESC, named_ip.encode() + b"\0"))
+
     def pump(self, seconds):
         end = time.time() + seconds
         while time.time() < end:
@@ -322,12 +329,8 @@ def test_udp_lob_path(tmp):
                 continue
         assert conn is not None, "server did not connect back after the lob"
         peer = Peer(conn)
-        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        udp.bind(("127.0.0.1", 0))
-        peer.udp = udp
         peer.handshake()
-        # Our UDP inbound port, as VRPN clients describe it: port in the sender field.
-        conn.sendall(frame(udp.getsockname()[1], UDP_DESC, b"127.0.0.1\0"))
+        peer.describe_udp("127.0.0.1")
         peer.pump(0.3)
         check_greeting(peer)
         peer.ping()
@@ -387,11 +390,8 @@ def test_udp_description_cannot_aim_the_stream_elsewhere(tmp):
     try:
         s = socket.create_connection(("127.0.0.1", d.port))
         peer = Peer(s)
-        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        udp.bind(("127.0.0.1", 0))
-        peer.udp = udp
         peer.handshake()
-        s.sendall(frame(udp.getsockname()[1], UDP_DESC, b"192.0.2.77\0"))
+        peer.describe_udp("192.0.2.77")
         peer.pump(1.0)
         s.close()
     finally:
