@@ -131,7 +131,7 @@ static void describe(const tcd_tcpclient *b, char *buf, size_t len)
 
 static tcd_config g_cfg;
 
-static void set_up(tcd_tcpset *s, int max, int64_t interval_ns)
+static void set_up_on(tcd_tcpset *s, const char *host, int max, int64_t interval_ns)
 {
     g_log[0] = 0;
     g_now = 1000 * MS;
@@ -142,8 +142,10 @@ static void set_up(tcd_tcpset *s, int max, int64_t interval_ns)
     s->client_size = sizeof(test_client);
     s->describe = describe;
     char err[256];
-    ck_assert_msg(tcd_tcpset_init(s, &g_cfg, "127.0.0.1", 0, max, interval_ns, err, sizeof err) == 0, "%s", err);
+    ck_assert_msg(tcd_tcpset_init(s, &g_cfg, host, 0, max, interval_ns, err, sizeof err) == 0, "%s", err);
 }
+
+static void set_up(tcd_tcpset *s, int max, int64_t interval_ns) { set_up_on(s, "127.0.0.1", max, interval_ns); }
 
 static int port_of(int fd)
 {
@@ -326,15 +328,7 @@ START_TEST(set_refuses_peers_outside_the_allowed_networks)
     struct in_addr me;
     ck_assert_msg(local_ipv4(&me), "no non-loopback IPv4 address on this host");
     tcd_tcpset s;
-    g_log[0] = 0;
-    g_now = 1000 * MS;
-    tcd_config_defaults(&g_cfg);
-    g_cfg.client_buffer = 4096;
-    memset(&s, 0, sizeof s);
-    s.what = "test";
-    s.client_size = sizeof(test_client);
-    char err[256];
-    ck_assert_msg(tcd_tcpset_init(&s, &g_cfg, "0.0.0.0", 0, 4, 0, err, sizeof err) == 0, "%s", err);
+    set_up_on(&s, "0.0.0.0", 4, 0);
     int port = port_of(s.lfd);
     int far = socket(AF_INET, SOCK_STREAM, 0);
     struct sockaddr_in a = {.sin_family = AF_INET, .sin_port = htons((uint16_t)port), .sin_addr = me};
@@ -388,8 +382,9 @@ START_TEST(set_resets_and_reaping)
         tcd_tcpset_frame(&s, &cb->base, f, sizeof f, g_now + i);
     ck_assert_int_eq(cb->base.dead, 1);
     ck_assert_msg(strstr(g_log, "test client 2 (") && strstr(g_log, "write failed: "), "%s", g_log);
-    /* with interval 0, queued bytes set no deadline */
-    cc->base.out.len = 0;
+    /* with interval 0, queued bytes set no deadline (nothing is held back for one) */
+    tcd_tcpset_put(&s, &cc->base, f, sizeof f);
+    ck_assert_uint_eq(cc->base.out.len, sizeof f);
     ck_assert(tcd_tcpset_deadline(&s) == INT64_MAX);
     tcd_tcpset_reap(&s); /* two dead at once */
     ck_assert_int_eq(s.nclients, 1);
